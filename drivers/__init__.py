@@ -1,0 +1,1 @@
+"""Robot drivers: the FRI protocol types and the robots that speak it (MuJoCo, obstacle arm)."""

@@ -1,0 +1,1 @@
+"""Collision geometry and distance computation (python-fcl) for the cell."""

@@ -1,0 +1,110 @@
+"""Shared configuration machinery: strict models, unit-aware angle fields, YAML loading.
+
+Every model forbids unknown keys and is immutable. `load_yaml_model` turns any failure into a
+`ConfigError` whose message names the file, the dotted key and the reason, before anything moves.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import yaml
+from pydantic import BaseModel, BeforeValidator, ConfigDict, ValidationError
+
+from service.errors import ConfigError
+
+M = TypeVar("M", bound=BaseModel)
+
+
+class StrictModel(BaseModel):
+    """Base of every configuration model: unknown keys are errors, instances are frozen."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+def _to_radians(value: Any) -> Any:
+    """Accept radians as plain numbers, or ``{deg: x}`` / ``{rad: x}`` with scalars or lists."""
+    if isinstance(value, dict):
+        if set(value) == {"deg"}:
+            inner = value["deg"]
+            if isinstance(inner, list):
+                return [math.radians(float(v)) for v in inner]
+            return math.radians(float(inner))
+        if set(value) == {"rad"}:
+            return value["rad"]
+        raise ValueError(f"angle must be a number (rad) or {{deg: ...}} / {{rad: ...}}, got keys {sorted(value)}")
+    return value
+
+
+Angle = Annotated[float, BeforeValidator(_to_radians)]
+"""A scalar angle [rad]; YAML may write ``{deg: 30}``."""
+
+AngleList = Annotated[list[float], BeforeValidator(_to_radians)]
+"""A list of angles [rad]; YAML may write ``{deg: [..]}``."""
+
+
+def _format_loc(loc: tuple[int | str, ...]) -> str:
+    parts: list[str] = []
+    for item in loc:
+        if isinstance(item, int):
+            parts.append(f"[{item}]")
+        else:
+            parts.append(("." if parts else "") + item)
+    return "".join(parts) or "<root>"
+
+
+def format_validation_error(path: Path | str, err: ValidationError) -> str:
+    """Render a pydantic error as ``file: key: reason`` lines."""
+    lines = []
+    for e in err.errors():
+        loc = tuple(x for x in e["loc"] if not (isinstance(x, str) and x.startswith("function-")))
+        reason = e["msg"]
+        if e["type"] == "extra_forbidden":
+            reason = "unknown key"
+        lines.append(f"{path}: {_format_loc(loc)}: {reason}")
+    return "\n".join(lines)
+
+
+def read_yaml(path: Path) -> dict[str, Any]:
+    """Read a YAML mapping from ``path``.
+
+    Raises:
+        ConfigError: The file is missing, unreadable, not YAML or not a mapping.
+    """
+    if not path.is_file():
+        raise ConfigError(f"{path}: <file>: file not found")
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: <file>: not valid YAML ({exc})") from exc
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: <root>: expected a mapping, got {type(data).__name__}")
+    return data
+
+
+def load_yaml_model(path: Path | str, model: type[M], **context: Any) -> M:
+    """Load and validate a YAML file into ``model``.
+
+    Args:
+        path: The YAML file.
+        model: The pydantic model class.
+        **context: Passed to validators as validation context; ``base_dir`` (the file's folder)
+            is always set so relative paths resolve against the file.
+
+    Returns:
+        The validated, frozen model.
+
+    Raises:
+        ConfigError: Naming the file, the key and the reason.
+    """
+    path = Path(path)
+    data = read_yaml(path)
+    ctx = {"base_dir": path.resolve().parent, "file": path, **context}
+    try:
+        return model.model_validate(data, context=ctx)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(path, exc)) from exc
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from exc

@@ -1,0 +1,62 @@
+"""The constraint interface (thesis ch. 4.1).
+
+A constraint has a fixed number of rows ``dim``. Each cycle it refreshes, from the snapshot,
+the constrained coordinates ``c = f(q)``, their Jacobian ``J_c``, ``J̇_c q̇`` and the admissible
+acceleration box ``c̈_min <= c̈ <= c̈_max`` produced by the shared shaping function of
+eq. 4.4-4.12. A row with nothing to limit has ``c̈_min = -inf`` and ``c̈_max = +inf`` so solvers
+keep fixed sizes and warm starts.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import NamedTuple
+
+import numpy as np
+
+from service.model.snapshot import FloatArray, ModelSnapshot
+
+
+class ConstraintRows(NamedTuple):
+    """Rows of one constraint at one instant (views of the constraint's buffers).
+
+    Attributes:
+        J: ``J_c ∈ R^{m×nv}``.
+        dJdq: ``J̇_c q̇ ∈ R^m``.
+        c: Constrained coordinates ``c ∈ R^m`` [m or rad].
+        dc: Their rates ``ċ ∈ R^m``.
+        ddc_min: Lower acceleration bound ``c̈_min ∈ R^m`` (``-inf`` when inactive).
+        ddc_max: Upper acceleration bound ``c̈_max ∈ R^m`` (``+inf`` when inactive).
+    """
+
+    J: FloatArray
+    dJdq: FloatArray
+    c: FloatArray
+    dc: FloatArray
+    ddc_min: FloatArray
+    ddc_max: FloatArray
+
+
+class Constraint(ABC):
+    """A constraint with ``dim`` fixed rows for a robot with ``nv`` joints."""
+
+    def __init__(self, name: str, dim: int, nv: int) -> None:
+        self.name = name
+        self.dim = dim
+        self.nv = nv
+        self._J = np.zeros((dim, nv))
+        self._dJdq = np.zeros(dim)
+        self._c = np.zeros(dim)
+        self._dc = np.zeros(dim)
+        self._lo = np.full(dim, -np.inf)
+        self._hi = np.full(dim, np.inf)
+        self._rows = ConstraintRows(self._J, self._dJdq, self._c, self._dc, self._lo, self._hi)
+
+    @property
+    def frames(self) -> tuple[str, ...]:
+        """Frames (URDF names or roles) this constraint reads from the snapshot."""
+        return ()
+
+    @abstractmethod
+    def compute(self, snap: ModelSnapshot, dt: float) -> ConstraintRows:
+        """Refresh and return the rows for control period ``dt`` [s]."""

@@ -1,0 +1,107 @@
+"""The per-cycle model snapshot: computed once by `RobotModel.update`, then only read.
+
+All arrays are read-only views of buffers owned by the `RobotModel`; they are refreshed in place
+every cycle, so a consumer that needs a value beyond the cycle must copy it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from service.errors import PhriError
+
+FloatArray = NDArray[np.float64]
+
+
+def _readonly(a: FloatArray) -> FloatArray:
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+@dataclass(frozen=True, slots=True)
+class FrameState:
+    """Kinematics of one named frame, world axes (LOCAL_WORLD_ALIGNED).
+
+    Attributes:
+        name: URDF frame name.
+        R: Orientation of the frame in the world, ``R ∈ SO(3)``, shape (3, 3).
+        p: Position of the frame origin in the world [m], shape (3,).
+        J: Jacobian ``[J_lin; J_ang] ∈ R^{6×nv}`` mapping q̇ [rad/s] to the origin's linear
+            velocity [m/s] and the frame's angular velocity [rad/s], both in world axes.
+        dJdq: ``J̇ q̇ ∈ R^6``: the classical acceleration of the origin [m/s²] and the angular
+            acceleration [rad/s²] at zero joint acceleration, world axes.
+        v: Twist ``J q̇ ∈ R^6`` [m/s, rad/s].
+    """
+
+    name: str
+    R: FloatArray
+    p: FloatArray
+    J: FloatArray
+    dJdq: FloatArray
+    v: FloatArray
+
+
+class ModelSnapshot:
+    """Dynamics and kinematics of the robot at one instant; read-only.
+
+    Attributes:
+        t: Time of the state [s].
+        q: Joint positions [rad], shape (nv,).
+        dq: Joint velocities [rad/s], shape (nv,).
+        M: Joint-space inertia matrix [kg·m²], symmetric, shape (nv, nv).
+        M_inv: Its inverse, symmetric, shape (nv, nv).
+        L: Lower Cholesky factor, ``M = L Lᵀ``, shape (nv, nv).
+        nu: Coriolis and centrifugal torques ``ν = C(q, q̇) q̇`` [Nm], shape (nv,).
+        g: Gravity torques [Nm], shape (nv,). Dynamics: ``M q̈ + ν + g = τ + τ_ext``.
+        frames: Frame name -> `FrameState` for every frame the model was asked to track.
+    """
+
+    __slots__ = ("L", "M", "M_inv", "dq", "frames", "g", "nu", "q", "t")
+
+    def __init__(
+        self,
+        *,
+        q: FloatArray,
+        dq: FloatArray,
+        M: FloatArray,
+        M_inv: FloatArray,
+        L: FloatArray,
+        nu: FloatArray,
+        g: FloatArray,
+        frames: dict[str, FrameState],
+    ) -> None:
+        self.t = 0.0
+        self.q = _readonly(q)
+        self.dq = _readonly(dq)
+        self.M = _readonly(M)
+        self.M_inv = _readonly(M_inv)
+        self.L = _readonly(L)
+        self.nu = _readonly(nu)
+        self.g = _readonly(g)
+        self.frames = frames
+
+    @property
+    def nv(self) -> int:
+        """Number of joints."""
+        return int(self.q.shape[0])
+
+    def frame(self, name: str) -> FrameState:
+        """Return the tracked frame ``name``.
+
+        Raises:
+            PhriError: If the frame is not tracked by this snapshot's model.
+        """
+        try:
+            return self.frames[name]
+        except KeyError:
+            raise PhriError(
+                f"frame {name!r} is not tracked; tracked frames: {sorted(self.frames)}"
+            ) from None
+
+    def kinetic_energy(self) -> float:
+        """Kinetic energy ``½ q̇ᵀ M q̇`` [J]."""
+        return 0.5 * float(self.dq @ self.M @ self.dq)
