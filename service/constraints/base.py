@@ -51,6 +51,13 @@ class Constraint(ABC):
         self._lo = np.full(dim, -np.inf)
         self._hi = np.full(dim, np.inf)
         self._rows = ConstraintRows(self._J, self._dJdq, self._c, self._dc, self._lo, self._hi)
+        # Configured limits of each row, for evaluation and reports (±inf where none):
+        # c_min <= c <= c_max [m or rad], |ċ| <= dc_max, a_min <= c̈ <= a_max.
+        self.c_min = np.full(dim, -np.inf)
+        self.c_max = np.full(dim, np.inf)
+        self.dc_max = np.full(dim, np.inf)
+        self.a_min = np.full(dim, -np.inf)
+        self.a_max = np.full(dim, np.inf)
 
     @property
     def frames(self) -> tuple[str, ...]:

@@ -1,0 +1,96 @@
+"""The ``phri`` command line: one entry point, one subcommand per process or tool."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from service.errors import PhriError
+
+DEFAULT_DEMO = Path(__file__).resolve().parent.parent / "configs" / "scenarios" / "demo_posture_push.yaml"
+
+
+def _cmd_scenario_run(args: argparse.Namespace) -> int:
+    from service.scenario.runner import run_scenario_file
+
+    result = run_scenario_file(args.scenario, args.out, progress=not args.quiet, figures=not args.no_figures)
+    print(f"report:  {result.report_path}")
+    print(f"series:  {result.series_path}")
+    for f in result.figures:
+        print(f"figure:  {f}")
+    return 0 if result.report["ok"] else 1
+
+
+def _cmd_scenario_check(args: argparse.Namespace) -> int:
+    from service.config.scenario import load_scenario
+
+    cfg, robot = load_scenario(args.scenario)
+    print(f"{args.scenario}: ok ({cfg.name}, robot {robot.name}, {len(cfg.controller.tasks)} tasks, "
+          f"{len(cfg.controller.constraints)} constraints, solver {cfg.controller.solver.kind})")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from service.config.scenario import load_scenario
+    from service.model.robot_model import RobotModel
+    from service.scenario.recording import Recording
+    from service.scenario.rerun_export import write_rrd
+    from service.scenario.runner import run_scenario
+
+    out = Path(args.out)
+    cfg, robot = load_scenario(args.scenario)
+    result = run_scenario(cfg, robot, out, progress=not args.quiet)
+    rec = Recording.load(result.series_path)
+    rrd = write_rrd(rec, RobotModel(robot), out / "demo.rrd", name=cfg.name)
+    r = result.report
+    print(f"demo '{cfg.name}': ok={r['ok']}, {r['steps']} cycles at {1 / r['dt']:.0f} Hz, "
+          f"compute p50 {r['timing']['compute_us_p50']:.0f} µs, p99 {r['timing']['compute_us_p99']:.0f} µs")
+    print(f"recording (open with `rerun {rrd}`): {rrd}")
+    print(f"report:  {result.report_path}")
+    for f in result.figures:
+        print(f"figure:  {f}")
+    return 0 if r["ok"] else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``phri``."""
+    p = argparse.ArgumentParser(prog="phri", description="pHRI cell controller")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    sc = sub.add_parser("scenario", help="scenario tools").add_subparsers(dest="scenario_cmd", required=True)
+    run = sc.add_parser("run", help="run a scenario in-process and write report, series and figures")
+    run.add_argument("scenario", type=Path)
+    run.add_argument("--out", type=Path, required=True, help="output folder")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--no-figures", action="store_true", help="skip PNG figures")
+    run.set_defaults(func=_cmd_scenario_run)
+    chk = sc.add_parser("check", help="validate a scenario config without running it")
+    chk.add_argument("scenario", type=Path)
+    chk.set_defaults(func=_cmd_scenario_check)
+
+    demo = sub.add_parser("demo", help="run the default demo; writes an .rrd recording and PNG figures")
+    demo.add_argument("--scenario", type=Path, default=DEFAULT_DEMO)
+    demo.add_argument("--out", type=Path, default=Path("out/demo"))
+    demo.add_argument("--quiet", action="store_true")
+    demo.set_defaults(func=_cmd_demo)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``phri`` console script."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        return int(args.func(args))
+    except PhriError as exc:
+        print(f"phri: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

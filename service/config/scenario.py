@@ -1,0 +1,115 @@
+"""Scenario configuration: robot, simulated cell, controller stack, duration, evaluation."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import Field, ValidationInfo, field_validator, model_validator
+
+from drivers.mujoco_fri.config import SimConfig
+from service.config.base import AngleList, StrictModel, load_yaml_model
+from service.config.robot import RobotConfig, load_robot_config
+from service.constraints.factory import ConstraintConfig
+from service.errors import ConfigError
+from service.solvers.factory import SolverConfig
+from service.tasks.factory import TaskConfig
+
+
+class ControllerConfig(StrictModel):
+    """The controller: task stack (highest priority first), constraint stack and solver.
+
+    Attributes:
+        solver: Solver selection and options.
+        tasks: Task stack, highest priority first.
+        constraints: Constraint stack (all of highest priority).
+        velocity_filter_hz: Cut-off of the joint velocity estimator [Hz].
+        use_external_torque: Pass the robot's external torque estimate to the solver.
+        stop_damping: Joint damping of the fallback command after a solver failure [Nms/rad].
+    """
+
+    solver: SolverConfig
+    tasks: list[TaskConfig] = Field(min_length=1)
+    constraints: list[ConstraintConfig] = Field(default_factory=list)
+    velocity_filter_hz: float = Field(default=math.inf, gt=0)
+    use_external_torque: bool = True
+    stop_damping: float = Field(default=5.0, ge=0)
+
+
+class InitialState(StrictModel):
+    """Initial joint state. ``q`` [rad] (or ``{deg: [...]}``), ``dq`` [rad/s]."""
+
+    q: AngleList
+    dq: list[float] | None = None
+
+
+class ScenarioConfig(StrictModel):
+    """A scenario run by ``phri scenario run``.
+
+    Attributes:
+        name: Scenario name (report key ``scenario``).
+        description: One line for people.
+        robot: Path to the robot YAML (relative to the scenario file).
+        duration: Simulated time [s] after commanding starts.
+        mode: Timing mode (``inprocess`` now; ``lockstep``/``realtime`` across processes).
+        initial: Initial joint state.
+        sim: The simulated robot (MuJoCo with FRI semantics).
+        controller: The control stack.
+        seed: Random seed (noise, random initial states).
+        record_every: Keep every N-th cycle in the time series (1 = all).
+    """
+
+    name: str = Field(min_length=1)
+    description: str = ""
+    robot: Path
+    duration: float = Field(gt=0)
+    mode: Literal["inprocess", "lockstep", "realtime"] = "inprocess"
+    initial: InitialState
+    sim: SimConfig = Field(default_factory=SimConfig)
+    controller: ControllerConfig
+    seed: int = 0
+    record_every: int = Field(default=1, ge=1)
+
+    @field_validator("robot", mode="before")
+    @classmethod
+    def _resolve(cls, value: Any, info: ValidationInfo) -> Any:
+        if isinstance(value, str | Path):
+            path = Path(value)
+            base = (info.context or {}).get("base_dir")
+            if not path.is_absolute() and base is not None:
+                path = Path(base) / path
+            if not path.is_file():
+                raise ValueError(f"robot file not found: {path}")
+            return path
+        return value
+
+    @model_validator(mode="after")
+    def _initial_size(self) -> ScenarioConfig:
+        if self.initial.dq is not None and len(self.initial.dq) != len(self.initial.q):
+            raise ValueError(
+                f"initial.dq: expected {len(self.initial.q)} values (as initial.q), got {len(self.initial.dq)}"
+            )
+        return self
+
+
+def load_scenario(path: Path | str) -> tuple[ScenarioConfig, RobotConfig]:
+    """Load a scenario and its robot, cross-checking sizes.
+
+    Raises:
+        ConfigError: Naming the file, the key and the reason.
+    """
+    cfg = load_yaml_model(path, ScenarioConfig)
+    robot = load_robot_config(cfg.robot)
+    if len(cfg.initial.q) != robot.dof:
+        raise ConfigError(
+            f"{path}: initial.q: expected {robot.dof} values (joints of {robot.name}), got {len(cfg.initial.q)}"
+        )
+    for i, (q, lo, hi) in enumerate(
+        zip(cfg.initial.q, robot.limits.position_min, robot.limits.position_max, strict=True)
+    ):
+        if not lo <= q <= hi:
+            raise ConfigError(
+                f"{path}: initial.q[{i}]: {q:.6g} rad outside the hardware range [{lo:.6g}, {hi:.6g}]"
+            )
+    return cfg, robot

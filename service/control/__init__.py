@@ -1,0 +1,1 @@
+"""The control core: state estimation, the controller step, command safety."""

@@ -1,0 +1,42 @@
+"""Last check before a torque command leaves the controller."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from service.model.snapshot import FloatArray
+
+
+class CommandGuard:
+    """Validates an outgoing torque: non-finite values are replaced by a safe command, values
+    beyond the hardware torque limits are clamped; both are counted.
+
+    Args:
+        tau_max: Hardware torque limits [Nm], shape (n,).
+        margin: Fraction of ``tau_max`` the controller may command (0 < margin <= 1).
+    """
+
+    def __init__(self, tau_max: FloatArray, margin: float = 1.0) -> None:
+        self.limit = np.asarray(tau_max, dtype=float) * margin
+        self.clamped = 0
+        self.non_finite = 0
+
+    def apply(self, tau: FloatArray, fallback: FloatArray, out: FloatArray) -> bool:
+        """Write the command to send into ``out``.
+
+        Args:
+            tau: Proposed overlay torque [Nm], shape (n,).
+            fallback: Torque to send if ``tau`` is not finite (e.g. joint damping), shape (n,).
+            out: Output buffer, shape (n,).
+
+        Returns:
+            True if ``tau`` was usable (possibly clamped), False if the fallback was used.
+        """
+        if not np.isfinite(tau).all():
+            self.non_finite += 1
+            np.clip(np.nan_to_num(fallback, nan=0.0, posinf=0.0, neginf=0.0), -self.limit, self.limit, out=out)
+            return False
+        np.clip(tau, -self.limit, self.limit, out=out)
+        if not np.array_equal(out, tau):
+            self.clamped += 1
+        return True

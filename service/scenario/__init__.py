@@ -1,0 +1,1 @@
+"""Scenario runs: in-process simulation of a cell, recording, report and figures."""
