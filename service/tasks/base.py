@@ -7,7 +7,7 @@ A task owns preallocated buffers of fixed size ``dim`` and refreshes them from t
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from enum import Enum
+from enum import StrEnum
 from typing import NamedTuple
 
 import numpy as np
@@ -15,7 +15,7 @@ import numpy as np
 from service.model.snapshot import FloatArray, ModelSnapshot
 
 
-class ImpedanceKind(str, Enum):
+class ImpedanceKind(StrEnum):
     """How a task's impedance is realised (thesis ch. 2.1)."""
 
     OSC = "osc"
@@ -58,7 +58,9 @@ class Task(ABC):
         kind: OSC or IWIS.
     """
 
-    def __init__(self, name: str, dim: int, nv: int, kind: ImpedanceKind = ImpedanceKind.OSC) -> None:
+    def __init__(
+        self, name: str, dim: int, nv: int, kind: ImpedanceKind = ImpedanceKind.OSC
+    ) -> None:
         self.name = name
         self.dim = dim
         self.nv = nv
