@@ -34,7 +34,9 @@ def _to_radians(value: Any) -> Any:
             return math.radians(float(inner))
         if set(value) == {"rad"}:
             return value["rad"]
-        raise ValueError(f"angle must be a number (rad) or {{deg: ...}} / {{rad: ...}}, got keys {sorted(value)}")
+        raise ValueError(
+            f"angle must be a number (rad) or {{deg: ...}} / {{rad: ...}}, got keys {sorted(value)}"
+        )
     return value
 
 

@@ -6,9 +6,9 @@ import math
 from pathlib import Path
 from typing import Any, Literal
 
+from drivers.mujoco_fri.config import SimConfig
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
-from drivers.mujoco_fri.config import SimConfig
 from service.config.base import AngleList, StrictModel, load_yaml_model
 from service.config.robot import RobotConfig, load_robot_config
 from service.constraints.factory import ConstraintConfig
@@ -88,7 +88,8 @@ class ScenarioConfig(StrictModel):
     def _initial_size(self) -> ScenarioConfig:
         if self.initial.dq is not None and len(self.initial.dq) != len(self.initial.q):
             raise ValueError(
-                f"initial.dq: expected {len(self.initial.q)} values (as initial.q), got {len(self.initial.dq)}"
+                f"initial.dq: expected {len(self.initial.q)} values (as initial.q), "
+                f"got {len(self.initial.dq)}"
             )
         return self
 
@@ -103,7 +104,8 @@ def load_scenario(path: Path | str) -> tuple[ScenarioConfig, RobotConfig]:
     robot = load_robot_config(cfg.robot)
     if len(cfg.initial.q) != robot.dof:
         raise ConfigError(
-            f"{path}: initial.q: expected {robot.dof} values (joints of {robot.name}), got {len(cfg.initial.q)}"
+            f"{path}: initial.q: expected {robot.dof} values (joints of {robot.name}), "
+            f"got {len(cfg.initial.q)}"
         )
     for i, (q, lo, hi) in enumerate(
         zip(cfg.initial.q, robot.limits.position_min, robot.limits.position_max, strict=True)

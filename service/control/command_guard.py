@@ -8,8 +8,10 @@ from service.model.snapshot import FloatArray
 
 
 class CommandGuard:
-    """Validates an outgoing torque: non-finite values are replaced by a safe command, values
-    beyond the hardware torque limits are clamped; both are counted.
+    """Validates an outgoing torque before it is sent.
+
+    Non-finite values are replaced by a safe command, values beyond the hardware torque limits
+    are clamped; both are counted.
 
     Args:
         tau_max: Hardware torque limits [Nm], shape (n,).
@@ -34,7 +36,8 @@ class CommandGuard:
         """
         if not np.isfinite(tau).all():
             self.non_finite += 1
-            np.clip(np.nan_to_num(fallback, nan=0.0, posinf=0.0, neginf=0.0), -self.limit, self.limit, out=out)
+            safe = np.nan_to_num(fallback, nan=0.0, posinf=0.0, neginf=0.0)
+            np.clip(safe, -self.limit, self.limit, out=out)
             return False
         np.clip(tau, -self.limit, self.limit, out=out)
         if not np.array_equal(out, tau):

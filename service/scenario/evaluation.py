@@ -71,7 +71,9 @@ class TruthEvaluator:
     def constraint_limits(self) -> dict[str, dict[str, FloatArray]]:
         """Configured row limits per constraint name."""
         return {
-            c.name: {"c_min": c.c_min, "c_max": c.c_max, "dc_max": c.dc_max, "a_min": c.a_min, "a_max": c.a_max}
+            c.name: {
+                "c_min": c.c_min, "c_max": c.c_max, "dc_max": c.dc_max, "a_min": c.a_min, "a_max": c.a_max
+            }
             for c in self.constraints
         }
 
@@ -90,9 +92,13 @@ def limit_metrics(
     """Maximum violations of position, velocity and acceleration limits.
 
     Args:
-        x: Positions, shape (T, m). dx: velocities, (T, m). ddx: accelerations or None.
-        lo, hi: Position limits (m,) (±inf where none). v_max: velocity limits (m,) (inf = none).
-        a_max: Symmetric acceleration limits (m,) or None.
+        x: Positions, shape (T, m).
+        dx: Velocities, shape (T, m).
+        ddx: Accelerations, shape (T, m), or None.
+        lo: Lower position limits, shape (m,) (-inf where none).
+        hi: Upper position limits, shape (m,) (+inf where none).
+        v_max: Velocity limits, shape (m,) (inf where none).
+        a_max: Symmetric acceleration limits, shape (m,), or None.
 
     Returns:
         ``position_max_violation`` (units of x), ``position_max_violation_rel`` (fraction of the

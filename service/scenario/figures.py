@@ -7,12 +7,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from service.config.robot import RobotConfig  # noqa: E402
-from service.scenario.evaluation import TruthEvaluator  # noqa: E402
-from service.scenario.recording import Recording  # noqa: E402
+from service.config.robot import RobotConfig
+from service.scenario.evaluation import TruthEvaluator
+from service.scenario.recording import Recording
 
 
 def _joint_grid(n: int) -> tuple[plt.Figure, np.ndarray]:

@@ -11,10 +11,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from drivers.mujoco_fri import MujocoFriRobot
 from tqdm import tqdm
 
 from drivers.fri.protocol import SessionState
-from drivers.mujoco_fri import MujocoFriRobot
 from service.config.robot import RobotConfig
 from service.config.scenario import ScenarioConfig, load_scenario
 from service.control.build import build_controller
@@ -80,7 +80,7 @@ def run_scenario(cfg: ScenarioConfig, robot_cfg: RobotConfig, out_dir: Path, *,
         if handshake > 5000:
             raise PhriError("session did not reach COMMANDING_ACTIVE within 5000 cycles")
 
-    steps = int(math.ceil(cfg.duration / dt - 1e-9))
+    steps = math.ceil(cfg.duration / dt - 1e-9)
     rec = Recording(steps // cfg.record_every + 1)
     use_ext = cfg.controller.use_external_torque
     zero_ext = np.zeros(robot.n)

@@ -1,0 +1,213 @@
+"""Versioned fixed-layout binary encoding of the FRI messages for the bus.
+
+Every message starts with the same 32-byte little-endian header::
+
+    offset size field
+    0      4    magic  b"PHRI"
+    4      2    schema version (`SCHEMA_VERSION`)
+    6      2    message type (`MessageType`)
+    8      4    robot id
+    12     2    n, number of joints
+    14     2    reserved (0)
+    16     8    sequence counter (unsigned)
+    24     8    sender time stamp [ns] (signed)
+
+followed by a body whose size depends only on the type and n. `decode_*` validates length,
+magic, version, type, dimensions, enumerations and finiteness, and raises `DecodeError` with the
+reason; `DecodeStats` counts rejections by reason. No pickle anywhere.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections import Counter
+from enum import IntEnum
+
+import numpy as np
+
+from drivers.fri.protocol import (
+    ClientCommandMode,
+    CommandMessage,
+    ConnectionQuality,
+    ControlMode,
+    DriveState,
+    MonitoringMessage,
+    OperationMode,
+    SafetyState,
+    SessionState,
+)
+from service.errors import PhriError
+
+MAGIC = b"PHRI"
+SCHEMA_VERSION = 1
+MAX_JOINTS = 32
+
+_HEADER = struct.Struct("<4sHHIHHQq")
+HEADER_SIZE = _HEADER.size
+# sample_time, tracking, 7 enum bytes + 1 pad
+_MON_FIXED = struct.Struct("<dd8B")
+_MON_ARRAYS = 6
+_CMD_ARRAYS = 2
+
+
+class MessageType(IntEnum):
+    """Message types on the bus."""
+
+    MONITORING = 1
+    COMMAND = 2
+
+
+class DecodeError(PhriError):
+    """A received message is malformed; ``reason`` is a short machine-readable tag."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+class DecodeStats:
+    """Counts decoded and rejected messages (by reason)."""
+
+    def __init__(self) -> None:
+        self.accepted = 0
+        self.rejected: Counter[str] = Counter()
+
+    def reject(self, err: DecodeError) -> None:
+        """Count a rejection."""
+        self.rejected[err.reason] += 1
+
+
+def monitoring_size(n: int) -> int:
+    """Encoded size [bytes] of a monitoring message for ``n`` joints."""
+    return HEADER_SIZE + _MON_FIXED.size + 8 * _MON_ARRAYS * n
+
+
+def command_size(n: int) -> int:
+    """Encoded size [bytes] of a command message for ``n`` joints."""
+    return HEADER_SIZE + 8 * _CMD_ARRAYS * n
+
+
+def encode_monitoring(msg: MonitoringMessage, robot_id: int) -> bytes:
+    """Encode a monitoring message."""
+    n = int(msg.measured_position.shape[0])
+    buf = bytearray(monitoring_size(n))
+    stamp = int(msg.time_sec) * 1_000_000_000 + int(msg.time_nsec)
+    _HEADER.pack_into(buf, 0, MAGIC, SCHEMA_VERSION, MessageType.MONITORING, robot_id, n, 0,
+                      msg.seq & 0xFFFFFFFFFFFFFFFF, stamp)
+    _MON_FIXED.pack_into(
+        buf, HEADER_SIZE, msg.sample_time, msg.tracking_performance, int(msg.session_state),
+        int(msg.quality), int(msg.safety_state), int(msg.drive_state), int(msg.operation_mode),
+        int(msg.control_mode), int(msg.command_mode), 0,
+    )
+    arrays = np.frombuffer(buf, dtype="<f8", offset=HEADER_SIZE + _MON_FIXED.size).reshape(_MON_ARRAYS, n)
+    arrays[0] = msg.measured_position
+    arrays[1] = msg.measured_torque
+    arrays[2] = msg.commanded_position
+    arrays[3] = msg.commanded_torque
+    arrays[4] = msg.external_torque
+    arrays[5] = msg.ipo_position
+    return bytes(buf)
+
+
+def encode_command(msg: CommandMessage, robot_id: int, stamp_ns: int = 0) -> bytes:
+    """Encode a command message."""
+    n = int(msg.torque.shape[0])
+    buf = bytearray(command_size(n))
+    _HEADER.pack_into(buf, 0, MAGIC, SCHEMA_VERSION, MessageType.COMMAND, robot_id, n, 0,
+                      msg.seq & 0xFFFFFFFFFFFFFFFF, stamp_ns)
+    arrays = np.frombuffer(buf, dtype="<f8", offset=HEADER_SIZE).reshape(_CMD_ARRAYS, n)
+    arrays[0] = msg.joint_position
+    arrays[1] = msg.torque
+    return bytes(buf)
+
+
+def _header(data: bytes | bytearray | memoryview, expected: MessageType, n_expected: int | None,
+            robot_id: int | None) -> tuple[int, int, int, int]:
+    if len(data) < HEADER_SIZE:
+        raise DecodeError("truncated", f"{len(data)} bytes, header needs {HEADER_SIZE}")
+    magic, version, mtype, rid, n, _reserved, seq, stamp = _HEADER.unpack_from(data, 0)
+    if magic != MAGIC:
+        raise DecodeError("bad_magic", f"expected {MAGIC!r}, got {magic!r}")
+    if version != SCHEMA_VERSION:
+        raise DecodeError("bad_version", f"expected schema {SCHEMA_VERSION}, got {version}")
+    if mtype != expected:
+        raise DecodeError("bad_type", f"expected type {int(expected)}, got {mtype}")
+    if robot_id is not None and rid != robot_id:
+        raise DecodeError("bad_robot", f"expected robot id {robot_id}, got {rid}")
+    if not 0 < n <= MAX_JOINTS or (n_expected is not None and n != n_expected):
+        raise DecodeError("bad_dimension", f"expected {n_expected or f'1..{MAX_JOINTS}'} joints, got {n}")
+    return rid, n, seq, stamp
+
+
+def _enum(cls: type[IntEnum], value: int, name: str) -> IntEnum:
+    try:
+        return cls(value)
+    except ValueError:
+        raise DecodeError("bad_enum", f"{name}: {value} is not a valid {cls.__name__}") from None
+
+
+def decode_monitoring(data: bytes | bytearray | memoryview, *, n: int | None = None,
+                      robot_id: int | None = None) -> MonitoringMessage:
+    """Decode and validate a monitoring message.
+
+    Args:
+        data: The received bytes.
+        n: Expected number of joints (None: any 1..MAX_JOINTS).
+        robot_id: Expected robot id (None: any).
+
+    Raises:
+        DecodeError: With the reason (truncated, bad_length, bad_magic, bad_version, bad_type,
+            bad_robot, bad_dimension, bad_enum, non_finite, bad_value).
+    """
+    _rid, nj, seq, stamp = _header(data, MessageType.MONITORING, n, robot_id)
+    if len(data) != monitoring_size(nj):
+        raise DecodeError(
+            "bad_length", f"expected {monitoring_size(nj)} bytes for {nj} joints, got {len(data)}"
+        )
+    sample_time, tracking, s, qual, saf, drv, op, ctl, cm, _pad = _MON_FIXED.unpack_from(data, HEADER_SIZE)
+    if not (np.isfinite(sample_time) and 0.0 < sample_time <= 1.0):
+        raise DecodeError("bad_value", f"sample_time must be in (0, 1] s, got {sample_time}")
+    if not (np.isfinite(tracking) and 0.0 <= tracking <= 1.0):
+        raise DecodeError("bad_value", f"tracking_performance must be in [0, 1], got {tracking}")
+    arrays = np.frombuffer(data, dtype="<f8", offset=HEADER_SIZE + _MON_FIXED.size).reshape(_MON_ARRAYS, nj)
+    if not np.isfinite(arrays).all():
+        raise DecodeError("non_finite", "joint vectors contain NaN or inf")
+    if stamp < 0:
+        raise DecodeError("bad_value", f"time stamp must be >= 0, got {stamp}")
+    a = arrays.astype(np.float64)  # one copy, native byte order, writable
+    return MonitoringMessage(
+        seq=seq, time_sec=stamp // 1_000_000_000, time_nsec=stamp % 1_000_000_000,
+        sample_time=sample_time,
+        session_state=SessionState(_enum(SessionState, s, "session_state")),
+        quality=ConnectionQuality(_enum(ConnectionQuality, qual, "quality")),
+        safety_state=SafetyState(_enum(SafetyState, saf, "safety_state")),
+        drive_state=DriveState(_enum(DriveState, drv, "drive_state")),
+        operation_mode=OperationMode(_enum(OperationMode, op, "operation_mode")),
+        control_mode=ControlMode(_enum(ControlMode, ctl, "control_mode")),
+        command_mode=ClientCommandMode(_enum(ClientCommandMode, cm, "command_mode")),
+        tracking_performance=tracking,
+        measured_position=a[0], measured_torque=a[1], commanded_position=a[2],
+        commanded_torque=a[3], external_torque=a[4], ipo_position=a[5],
+    )
+
+
+def decode_command(data: bytes | bytearray | memoryview, *, n: int | None = None,
+                   robot_id: int | None = None) -> tuple[CommandMessage, int]:
+    """Decode and validate a command; returns the message and the sender's stamp [ns].
+
+    Non-finite values are rejected here; range checks against the robot's limits are the
+    receiver's job (it knows the limits).
+
+    Raises:
+        DecodeError: As `decode_monitoring`.
+    """
+    _rid, nj, seq, stamp = _header(data, MessageType.COMMAND, n, robot_id)
+    if len(data) != command_size(nj):
+        raise DecodeError(
+            "bad_length", f"expected {command_size(nj)} bytes for {nj} joints, got {len(data)}"
+        )
+    arrays = np.frombuffer(data, dtype="<f8", offset=HEADER_SIZE).reshape(_CMD_ARRAYS, nj)
+    if not np.isfinite(arrays).all():
+        raise DecodeError("non_finite", "joint vectors contain NaN or inf")
+    a = arrays.astype(np.float64)
+    return CommandMessage(seq=seq, joint_position=a[0], torque=a[1]), stamp
