@@ -14,14 +14,19 @@ from pydantic import Field
 
 from service.errors import ConfigError, ModelError
 from service.tasks.base import Task
+from service.tasks.cartesian_position import CartesianPositionTaskConfig
 from service.tasks.joint_damping import JointDampingTaskConfig
 from service.tasks.joint_posture import JointPostureTaskConfig
+from service.tasks.orientation import OrientationTaskConfig
 
 if TYPE_CHECKING:
     from service.model.robot_model import RobotModel
 
 TaskConfig = Annotated[
-    JointPostureTaskConfig | JointDampingTaskConfig,
+    JointPostureTaskConfig
+    | JointDampingTaskConfig
+    | CartesianPositionTaskConfig
+    | OrientationTaskConfig,
     Field(discriminator="kind"),
 ]
 """Any task configuration, selected by its ``kind`` key."""

@@ -102,19 +102,65 @@ class ImpedanceGainsConfig(StrictModel):
         return K, broadcast_gain(f"{where}damping", self.damping, k)
 
 
+def _check_pair(Lambda: FloatArray, K: FloatArray) -> int:
+    k = int(Lambda.shape[0])
+    check_shape("Lambda", Lambda, (k, k))
+    if K.ndim == 1:
+        check_shape("K", K, (k,))
+    else:
+        check_shape("K", K, (k, k))
+    return k
+
+
+def _check_xi(xi: float | FloatArray, k: int) -> FloatArray:
+    xi_arr = np.asarray(xi, dtype=float)
+    if xi_arr.ndim not in (0, 1) or (xi_arr.ndim == 1 and xi_arr.shape != (k,)):
+        raise ShapeError(f"xi: expected a scalar or shape ({k},), got {xi_arr.shape}")
+    return xi_arr
+
+
+def double_diagonalization(Lambda: FloatArray, K: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Simultaneous diagonalisation ``Λ = Q Qᵀ``, ``K = Q K₀ Qᵀ`` (eq. 2.15).
+
+    With ``Λ = L Lᵀ`` (Cholesky) and ``L⁻¹ K L⁻ᵀ = V K₀ Vᵀ`` (symmetric eigen-decomposition),
+    ``Q = L V``; ``K₀`` holds the generalised eigenvalues of ``K`` with respect to ``Λ``.
+
+    Args:
+        Lambda: Task-space inertia ``Λ ∈ R^{k×k}``, symmetric positive definite.
+        K: Stiffness, its diagonal ``∈ R^k`` or a symmetric PSD matrix ``∈ R^{k×k}``.
+
+    Returns:
+        ``(Q, k0)``: ``Q ∈ R^{k×k}`` non-singular, ``k0 ∈ R^k`` ascending, ≥ 0.
+
+    Raises:
+        ShapeError: On inconsistent shapes.
+        PhriError: If ``Λ`` is not positive definite.
+    """
+    _check_pair(Lambda, K)
+    try:
+        L = np.linalg.cholesky(Lambda)
+    except np.linalg.LinAlgError as exc:
+        raise PhriError("double diagonalisation: Λ is not positive definite") from exc
+    Linv = np.linalg.inv(L)
+    Kt = Linv * K if K.ndim == 1 else Linv @ K
+    Kt = Kt @ Linv.T
+    Kt = 0.5 * (Kt + Kt.T)
+    k0, V = np.linalg.eigh(Kt)
+    np.maximum(k0, 0.0, out=k0)
+    Q: FloatArray = L @ V
+    return Q, k0
+
+
 def double_diagonalization_damping(
     Lambda: FloatArray,
     K: FloatArray,
     xi: float | FloatArray,
     out: FloatArray | None = None,
 ) -> FloatArray:
-    """Damping matrix by double diagonalisation (eq. 2.15-2.16).
+    """Damping matrix by double diagonalisation (eq. 2.16): ``D = 2 Q D_ξ K₀^{1/2} Qᵀ``.
 
-    Finds ``Q`` with ``Λ = Q Qᵀ`` and ``K = Q K₀ Qᵀ`` (``K₀`` diagonal: the generalised
-    eigenvalues of ``K`` with respect to ``Λ``) and returns ``D = 2 Q D_ξ K₀^{1/2} Qᵀ``. With
-    ``Λ = L Lᵀ`` (Cholesky) and ``L⁻¹ K L⁻ᵀ = V K₀ Vᵀ`` (symmetric eigen-decomposition),
-    ``Q = L V``. Every mode of ``Λ ë + D ė + K e = 0`` then has natural frequency
-    ``√k₀ᵢ`` and damping ratio ``ξᵢ``.
+    Every mode of ``Λ ë + D ė + K e = 0`` then has natural frequency ``√k₀ᵢ`` and damping
+    ratio ``ξᵢ`` (`double_diagonalization` gives ``Q`` and ``K₀``).
 
     Args:
         Lambda: Task-space inertia ``Λ ∈ R^{k×k}``, symmetric positive definite [kg or kg·m²].
@@ -131,31 +177,44 @@ def double_diagonalization_damping(
         ShapeError: On inconsistent shapes.
         PhriError: If ``Λ`` is not positive definite.
     """
-    k = Lambda.shape[0]
-    check_shape("Lambda", Lambda, (k, k))
-    if K.ndim == 1:
-        check_shape("K", K, (k,))
-    else:
-        check_shape("K", K, (k, k))
-    xi_arr = np.asarray(xi, dtype=float)
-    if xi_arr.ndim not in (0, 1) or (xi_arr.ndim == 1 and xi_arr.shape != (k,)):
-        raise ShapeError(f"xi: expected a scalar or shape ({k},), got {xi_arr.shape}")
-    try:
-        L = np.linalg.cholesky(Lambda)
-    except np.linalg.LinAlgError as exc:
-        raise PhriError("double diagonalisation: Λ is not positive definite") from exc
-    # L⁻¹ K L⁻ᵀ: for diagonal K, (L⁻¹ diag(√K)) (L⁻¹ diag(√K))ᵀ keeps it exactly symmetric.
-    Linv = np.linalg.inv(L)
-    Kt = Linv * K if K.ndim == 1 else Linv @ K
-    Kt = Kt @ Linv.T
-    Kt = 0.5 * (Kt + Kt.T)
-    k0, V = np.linalg.eigh(Kt)
-    np.maximum(k0, 0.0, out=k0)
-    Q = L @ V
+    k = _check_pair(Lambda, K)
+    xi_arr = _check_xi(xi, k)
+    Q, k0 = double_diagonalization(Lambda, K)
     d = 2.0 * xi_arr * np.sqrt(k0)
     D: FloatArray = (Q * d) @ Q.T
+    D = 0.5 * (D + D.T)
     if out is None:
         return D
     check_shape("out", out, (k, k))
-    np.copyto(out, 0.5 * (D + D.T))
+    np.copyto(out, D)
     return out
+
+
+def damped_velocity_gain(
+    Lambda: FloatArray, K: FloatArray, xi: float | FloatArray
+) -> FloatArray:
+    """``G = D⁻¹ K`` for the double-diagonalisation damping, without inverting ``D``.
+
+    ``D⁻¹ K = Q⁻ᵀ diag(√k₀ / (2ξ)) Qᵀ``; finite even where ``K`` (hence ``D``) is singular.
+    ``G e`` is the desired velocity of eq. 5.3 for an IWIS task.
+
+    Args:
+        Lambda: ``Λ ∈ R^{k×k}``, symmetric positive definite.
+        K: Stiffness (diagonal ``∈ R^k`` or matrix).
+        xi: Damping ratio(s) > 0.
+
+    Returns:
+        ``G ∈ R^{k×k}`` [1/s].
+
+    Raises:
+        PhriError: If a damping ratio is not > 0 or ``Λ`` is not positive definite.
+    """
+    k = _check_pair(Lambda, K)
+    xi_arr = _check_xi(xi, k)
+    if np.any(xi_arr <= 0.0):
+        raise PhriError(f"velocity gain D⁻¹K needs damping ratios > 0, got {xi}")
+    Q, k0 = double_diagonalization(Lambda, K)
+    g = np.sqrt(k0) / (2.0 * xi_arr)
+    # Q⁻ᵀ diag(g) Qᵀ = solve(Qᵀ, diag(g) Qᵀ)
+    G: FloatArray = np.linalg.solve(Q.T, Q.T * g[:, None]).astype(np.float64, copy=False)
+    return G
