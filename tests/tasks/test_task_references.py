@@ -253,3 +253,85 @@ def test_speed_along_path_keeps_the_speed(model: RobotModel) -> None:
     # path only the 90° turn (first-order velocity lag: ~s_max/√2) slows it.
     assert dip_plain < 0.5 * s_max
     assert dip_path > 0.65 * s_max
+
+
+def test_iwis_speed_limited_goal(model: RobotModel) -> None:
+    """IWIS: stiffness reported as v²K keeps ξ and bounds the equilibrium speed by s_max."""
+    from service.tasks.impedance import double_diagonalization_damping
+
+    s_max = 0.2
+    task = build_task(
+        TASK.validate_python(
+            {
+                "kind": "cartesian_position",
+                "impedance": "iwis",
+                "stiffness": 1500.0,
+                "damping_ratio": 1.0,
+                "reference": {"kind": "goal", "offset": [0.1, -0.15, 0.2], "max_speed": s_max},
+            }
+        ),
+        model,
+    )
+    assert isinstance(task, CartesianPositionTask)
+    q, dq, dt = Q0.copy(), np.zeros(7), 1e-3
+    task.reset(model.update(q, dq), 0.0)
+    speeds, errors, factors, equilibrium = [], [], [], []
+    for i in range(3000):
+        snap = model.update(q, dq, t=i * dt)
+        terms = task.compute(snap, i * dt)
+        J = terms.J
+        Lam: np.ndarray = np.linalg.inv(J @ snap.M_inv @ J.T)
+        D = double_diagonalization_damping(Lam, terms.stiffness, terms.damping)
+        f = Lam @ (terms.ddx - terms.dJdq) + terms.stiffness * terms.error + D @ terms.derror
+        ddq = snap.M_inv @ (J.T @ f)  # τ = Jᵀ f + ν + g on a perfect model
+        speeds.append(np.linalg.norm(snap.frame("tcp").v[:3]))
+        errors.append(np.linalg.norm(terms.error))
+        factors.append(task.speed_factor)
+        # the velocity at which the damper balances the (scaled) spring: D(σK)⁻¹ σK e
+        equilibrium.append(np.linalg.norm(np.linalg.solve(D, terms.stiffness * terms.error)))
+        dq = dq + dt * ddq
+        q = q + dt * dq
+    print(
+        f"IWIS goal: max equilibrium speed {max(equilibrium):.6f}, max tcp speed "
+        f"{max(speeds):.4f} (limit {s_max}), min v {min(factors):.3f}, "
+        f"final error {errors[-1]:.2e} m"
+    )
+    assert max(equilibrium) <= s_max * (1 + 1e-9)
+    assert max(speeds) <= s_max * 1.02  # Λ couples the axes: the lag may overshoot slightly
+    assert min(factors) < 0.5
+    assert errors[-1] < 1e-3
+
+
+def test_orientation_speed_limit(model: RobotModel) -> None:
+    s_max = 0.5  # rad/s
+    task = build_task(
+        TASK.validate_python(
+            {
+                "kind": "orientation",
+                "stiffness": 400.0,
+                "rpy": {"deg": [180.0, 0.0, 90.0]},
+                "max_speed": s_max,
+            }
+        ),
+        model,
+    )
+    q, dq, dt = Q0.copy(), np.zeros(7), 1e-3
+    task.reset(model.update(q, dq), 0.0)
+    omegas, errs = [], []
+    for i in range(4000):
+        snap = model.update(q, dq, t=i * dt)
+        terms = task.compute(snap, i * dt)
+        J = terms.J
+        Lam = np.linalg.inv(J @ snap.M_inv @ J.T)
+        ddq = snap.M_inv @ J.T @ Lam @ (terms.ddx - terms.dJdq)
+        omegas.append(np.linalg.norm(snap.frame("tcp").v[3:]))
+        errs.append(np.linalg.norm(terms.error))
+        dq = dq + dt * ddq
+        q = q + dt * dq
+    print(
+        f"orientation: initial error {errs[0]:.3f} rad, max |ω| {max(omegas):.4f} rad/s, "
+        f"final error {errs[-1]:.2e} rad"
+    )
+    assert errs[0] > 1.0
+    assert max(omegas) <= s_max * 1.01
+    assert errs[-1] < 1e-3
