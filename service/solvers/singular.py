@@ -1,0 +1,130 @@
+"""Smooth singularity handling of the projected task inertia (thesis eq. 2.32-2.38).
+
+The inverse task inertia ``Λ̂⁻¹ = Ĵ M⁻¹ Ĵᵀ`` is decomposed as ``U Σ Uᵀ`` (eq. 2.32). Directions
+with eigenvalue ``σ >= σ_max`` are inverted exactly (eq. 2.34); below ``σ_max`` the inverse
+``1/σ`` is faded out by the smooth gain ``h(σ)`` of eq. 2.37-2.38, which is 0 under ``σ_min``
+(eq. 2.36). The largest value the regularised inertia can take is therefore below ``1/σ_min``,
+so the task force, and the torque, stay bounded through the singularity.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydantic import model_validator
+
+from service.config.base import StrictModel
+from service.errors import ConfigError
+from service.model.snapshot import FloatArray
+
+
+class SingularityConfig(StrictModel):
+    """Thresholds of the smooth inversion (eq. 2.37), in the units of ``Λ̂⁻¹``.
+
+    Attributes:
+        sigma_min: Eigenvalues below it are cut (``h = 0``) [1/kg, 1/(kg m²) for angular or
+            joint rows]. The regularised inertia never exceeds ``1/sigma_min``.
+        sigma_max: Eigenvalues at or above it are inverted exactly (``h = 1``).
+    """
+
+    sigma_min: float = 0.005
+    sigma_max: float = 0.02
+
+    @model_validator(mode="after")
+    def _ordered(self) -> SingularityConfig:
+        if not 0.0 < self.sigma_min < self.sigma_max:
+            raise ValueError(
+                f"need 0 < sigma_min < sigma_max, got sigma_min={self.sigma_min}, "
+                f"sigma_max={self.sigma_max}"
+            )
+        return self
+
+
+def smooth_gain(sigma: float, sigma_min: float, sigma_max: float) -> float:
+    """The fading gain ``h(σ)`` of eq. 2.37-2.38.
+
+    Args:
+        sigma: Eigenvalue of ``Λ̂⁻¹`` (its absolute value is used).
+        sigma_min: Lower threshold, ``h = 0`` below it.
+        sigma_max: Upper threshold, ``h = 1`` at or above it.
+
+    Returns:
+        ``h ∈ [0, 1]``, continuous and continuously differentiable in ``σ``.
+    """
+    s = abs(sigma)
+    if s >= sigma_max:
+        return 1.0
+    if s <= sigma_min:
+        return 0.0
+    return 0.5 + 0.5 * math.sin(math.pi / (sigma_max - sigma_min) * (s - sigma_min) - 0.5 * math.pi)
+
+
+class SmoothInverse:
+    """Preallocated smooth inverse of symmetric positive semi-definite matrices up to size ``k``.
+
+    Args:
+        k: Largest matrix size.
+        config: The thresholds.
+    """
+
+    def __init__(self, k: int, config: SingularityConfig) -> None:
+        if k < 1:
+            raise ConfigError(f"SmoothInverse: size must be >= 1, got {k}")
+        self.k = k
+        self.sigma_min = config.sigma_min
+        self.sigma_max = config.sigma_max
+        self._w = np.zeros(k)
+        self._US = np.zeros((k, k))
+        self.min_eig = math.inf
+        """Smallest eigenvalue of the last inverted matrix."""
+        self.regular = True
+        """True when the last matrix had every eigenvalue at or above ``σ_max``."""
+
+    def inverse(self, A: FloatArray, out: FloatArray) -> FloatArray:
+        """Write the regularised inverse ``U H(Σ) Σ⁻¹ Uᵀ`` of ``A`` into ``out``.
+
+        Args:
+            A: Symmetric positive semi-definite matrix, shape (m, m) with m <= k.
+            out: Output buffer, shape (m, m).
+
+        Returns:
+            ``out``.
+        """
+        m = A.shape[0]
+        sig, U = np.linalg.eigh(A)
+        w = self._w[:m]
+        smin, smax = self.sigma_min, self.sigma_max
+        self.min_eig = float(sig[0])
+        if self.min_eig >= smax:
+            self.regular = True
+            np.divide(1.0, sig, out=w)
+        else:
+            self.regular = False
+            for i, s in enumerate(sig.tolist()):
+                w[i] = smooth_gain(s, smin, smax) / s if s > smin else 0.0
+        US = self._US[:m, :m]
+        np.multiply(U, w, out=US)
+        np.dot(US, U.T, out=out)
+        return out
+
+    def sqrt_inverse(self, A: FloatArray, out: FloatArray, out_sqrt: FloatArray) -> FloatArray:
+        """Like `inverse`, and also write ``(U H Σ⁻¹ Uᵀ)^{1/2}`` into ``out_sqrt``.
+
+        Used by the IWIS damping of an isotropic stiffness, which needs ``Λ̂^{1/2}``.
+        """
+        m = A.shape[0]
+        sig, U = np.linalg.eigh(A)
+        w = self._w[:m]
+        smin, smax = self.sigma_min, self.sigma_max
+        self.min_eig = float(sig[0])
+        self.regular = self.min_eig >= smax
+        for i, s in enumerate(sig.tolist()):
+            w[i] = smooth_gain(s, smin, smax) / s if s > smin else 0.0
+        US = self._US[:m, :m]
+        np.multiply(U, w, out=US)
+        np.dot(US, U.T, out=out)
+        np.sqrt(w, out=w)
+        np.multiply(U, w, out=US)
+        np.dot(US, U.T, out=out_sqrt)
+        return out

@@ -1,0 +1,103 @@
+"""Soft hierarchy with successive null-space projectors (thesis eq. 2.21-2.24).
+
+Each task computes its torque as if it were alone (eq. 2.12 / 2.14 without ``g``):
+
+    τᵢ = Jᵢᵀ fᵢ,  fᵢ = Λᵢ (ẍᵢ - J̇ᵢ q̇ + Jᵢ M⁻¹ ν)          (OSC; IWIS adds K e + D ė)
+
+and is projected through the product of the projectors of all tasks above it:
+
+    N₁ˢᵘᶜ = I,  Nᵢ₊₁ˢᵘᶜ = Nᵢˢᵘᶜ (I - Jᵢᵀ J̄ᵢᵀ),  τ = Σ Nᵢˢᵘᶜ τᵢ + g   (eq. 2.22-2.24)
+
+Only the first projector is idempotent, so a task can disturb every task above it except the
+first (a soft hierarchy); in exchange no algorithmic singularity arises between tasks, and only
+a task's own singularity needs the smooth inversion of eq. 2.32-2.38 (applied here to ``Λᵢ``).
+
+With SJS the saturation task sits on top and the stack is projected into its null space:
+``τ = τ_sat + N_sat τ_stack`` (Fig. 3.7); the stack itself does not change within a cycle, so
+it is computed once per cycle.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+
+from service.constraints.base import Constraint
+from service.model.snapshot import FloatArray, ModelSnapshot
+from service.solvers.projector import ProjectorConfig, ProjectorSolver
+from service.tasks.base import Task
+
+
+class SuccessiveConfig(ProjectorConfig):
+    """Configuration of `SuccessiveProjectorSolver` (``kind: successive``)."""
+
+    kind: Literal["successive"] = "successive"
+
+
+class SuccessiveProjectorSolver(ProjectorSolver):
+    """Soft task hierarchy with successive projectors.
+
+    Args:
+        nv: Number of joints.
+        tasks: Task stack, highest priority first.
+        constraints: Constraint stack; when given, the SJS loop keeps every row in its box.
+        config: Options.
+    """
+
+    name = "successive"
+
+    def __init__(
+        self,
+        nv: int,
+        tasks: Sequence[Task],
+        constraints: Sequence[Constraint] = (),
+        *,
+        config: SuccessiveConfig | None = None,
+    ) -> None:
+        super().__init__(nv, tasks, constraints, config=config or SuccessiveConfig())
+        n = nv
+        self._Ns: list[FloatArray] = [np.eye(n)] + [np.zeros((n, n)) for _ in self.levels[1:]]
+        self._NN = np.zeros((n, n))
+        self._tau_stack = np.zeros(n)
+
+    def projector(self, i: int) -> FloatArray:
+        """The successive projector ``Nᵢˢᵘᶜ`` of task ``i`` in the last call (read-only view)."""
+        v = self._Ns[i].view()
+        v.flags.writeable = False
+        return v
+
+    def _stack(self, snap: ModelSnapshot) -> None:
+        Mi = snap.M_inv
+        ts, vn = self._tau_stack, self._vn
+        ts[:] = 0.0
+        last = len(self.levels) - 1
+        for i, lv in enumerate(self.levels):
+            terms = lv.terms
+            J = terms.J
+            N = self._Ns[i]
+            # Task alone: MiJhT holds M⁻¹ Jᵀ, Li = J M⁻¹ Jᵀ, JhT = N Jᵀ.
+            np.dot(Mi, J.T, out=lv.MiJhT)
+            np.dot(J, lv.MiJhT, out=lv.Li)
+            f = self._task_force(lv, self._a_nu)
+            if i == 0:
+                np.copyto(lv.JhT, J.T)
+            else:
+                np.dot(N, J.T, out=lv.JhT)
+            np.dot(lv.JhT, f, out=vn)
+            ts += vn
+            if i < last:
+                np.dot(lv.L, lv.MiJhT.T, out=lv.JbT)
+                np.dot(lv.JhT, lv.JbT, out=self._NN)
+                np.subtract(N, self._NN, out=self._Ns[i + 1])
+
+    def _hierarchy(self, snap: ModelSnapshot, top: bool) -> None:
+        if not top:
+            self._stack(snap)
+            np.copyto(self._tau, self._tau_stack)
+        else:
+            np.dot(self._N0, self._tau_stack, out=self._tau)
+            self._tau += self._tau0
+        np.dot(snap.M_inv, self._tau, out=self._acc)
+        self._acc += self._a_nu

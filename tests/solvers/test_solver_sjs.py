@@ -1,0 +1,227 @@
+"""The SJS saturation loop (Fig. 3.7 / 4.1): bounds, stop on conflict, external torque."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pytest
+from solver_doubles import (
+    FixedBox,
+    FrameTask,
+    FrameWall,
+    JointDamping,
+    JointLimitBox,
+    JointPosture,
+    random_state,
+)
+
+from service.constraints.base import Constraint
+from service.model.robot_model import RobotModel
+from service.model.snapshot import FloatArray
+from service.solvers.augmented import AugmentedConfig, AugmentedProjectorSolver
+from service.solvers.base import Solver
+from service.solvers.projector import ProjectorSolver
+from service.solvers.sjs import SaturationConfig
+from service.solvers.successive import SuccessiveConfig, SuccessiveProjectorSolver
+
+SOLVERS = [AugmentedProjectorSolver, SuccessiveProjectorSolver]
+DT = 1e-3
+
+
+def joint_box(model: RobotModel, margin: float = 0.2, a_max: float = 10.0) -> JointLimitBox:
+    n = model.nv
+    return JointLimitBox(model.q_min + margin, model.q_max - margin, model.dq_max, np.full(n, a_max))
+
+
+def check_bounds(
+    model: RobotModel,
+    q: FloatArray,
+    dq: FloatArray,
+    tau: FloatArray,
+    tau_ext: FloatArray,
+    constraints: Sequence[Constraint],
+    snap_dt: float = DT,
+    tol: float = 1e-7,
+) -> FloatArray:
+    """ABA acceleration with τ + τ_ext; every row's c̈ inside its box (boxes recomputed)."""
+    ddq = model.forward_dynamics(q, dq, tau + tau_ext)
+    snap = model.update(q, dq)
+    worst = -np.inf
+    for c in constraints:
+        rows = c.compute(snap, snap_dt)
+        ddc = rows.J @ ddq + rows.dJdq
+        scale = 1.0 + np.abs(np.where(np.isfinite(rows.ddc_max), rows.ddc_max, 0.0))
+        worst = max(
+            worst, float(np.max((ddc - rows.ddc_max) / scale)), float(np.max((rows.ddc_min - ddc) / scale))
+        )
+    assert worst <= tol, f"bound violated by {worst}"
+    return ddq
+
+
+@pytest.mark.parametrize("cls", SOLVERS)
+def test_accelerations_respect_every_bound(
+    model: RobotModel, rng: np.random.Generator, cls: type[ProjectorSolver]
+) -> None:
+    limits = joint_box(model, a_max=30.0)
+    wall = FrameWall("wall", "tcp", [0, 2], 7, c_min=[-0.5, 0.3], c_max=[0.5, 2.0], a_max=5.0)
+    task = FrameTask("tcp", "tcp", [0, 1, 2], 7)
+    solver = cls(7, [task, JointDamping(7, 2.0)], [limits, wall])
+    saturated = stops = 0
+    ext_scale = np.array([5.0, 5.0, 3.0, 3.0, 0.5, 0.2, 0.2])  # light wrist: small torques
+    for _ in range(40):
+        q, dq = random_state(model, rng)
+        # Push joints towards their limits and ask the task for large accelerations.
+        dq = rng.uniform(-0.5, 0.5, 7) * model.dq_max
+        task.ddx = rng.normal(0.0, 5.0, 3)
+        tau_ext = rng.normal(0.0, 1.0, 7) * ext_scale
+        snap = model.update(q, dq)
+        res = solver.solve(snap, 0.0, DT, tau_ext)
+        if res.diag.stopped:
+            stops += 1
+            assert solver.sjs is not None
+            solver.sjs.release()
+            continue
+        ddq = check_bounds(model, q, dq, res.tau, tau_ext, [limits, wall])
+        np.testing.assert_allclose(res.ddq, ddq, atol=1e-8)
+        # Rows marked active are exactly at a bound.
+        ddc = np.concatenate(
+            [limits.compute(snap, DT).J @ ddq, wall.compute(snap, DT).J @ ddq + wall.compute(snap, DT).dJdq]
+        )
+        lo = np.concatenate([limits._lo, wall._lo])
+        hi = np.concatenate([limits._hi, wall._hi])
+        act = res.diag.active > 0
+        assert res.diag.iterations == int(act.sum())
+        gap = np.minimum(np.abs(ddc - lo), np.abs(ddc - hi))[act]
+        assert np.all(gap <= 1e-7 * (1 + np.abs(hi[act])))
+        saturated += int(act.sum())
+        assert res.diag.scaling.tolist() == [1.0, 1.0]
+    assert saturated > 40  # the loop was exercised
+    assert stops <= 5  # conflicts (e.g. six joint rows and the z wall) stop; rare here
+
+
+def test_no_active_row_means_plain_hierarchy_and_no_cancellation_of_tau_ext(
+    model: RobotModel, rng: np.random.Generator
+) -> None:
+    """Inside the box the result is the hierarchy's, and τ_ext does not enter the torque (A.3)."""
+    task = FrameTask("tcp", "tcp", [0, 1, 2], 7)
+    task.ddx = np.array([0.1, 0.0, -0.1])
+    plain = AugmentedProjectorSolver(7, [task, JointDamping(7)])
+    with_c = AugmentedProjectorSolver(7, [task, JointDamping(7)], [joint_box(model, a_max=1e4)])
+    q, dq = random_state(model, rng)
+    dq *= 0.1
+    snap = model.update(q, dq)
+    tau0 = plain.solve(snap, 0.0, DT, np.zeros(7)).tau.copy()
+    tau_ext = rng.normal(0.0, 1.0, 7) * np.array([5.0, 5.0, 3.0, 3.0, 0.5, 0.2, 0.2])
+    res = with_c.solve(snap, 0.0, DT, tau_ext)
+    assert res.diag.iterations == 0 and not res.diag.active.any()
+    np.testing.assert_allclose(res.tau, tau0, atol=1e-12)
+    np.testing.assert_allclose(res.ddq, model.forward_dynamics(q, dq, res.tau + tau_ext), atol=1e-8)
+
+
+@pytest.mark.parametrize("cls", SOLVERS)
+def test_rank_loss_conflict_stops_with_event(
+    model: RobotModel, rng: np.random.Generator, cls: type[ProjectorSolver]
+) -> None:
+    """Two collinear rows that demand opposite accelerations: J_sat loses rank -> stop."""
+    e = np.eye(7)[2][None, :]
+    a = FixedBox("a", e, lo=[1.0], hi=[np.inf])  # q̈₃ >= 1
+    b = FixedBox("b", 2.0 * e, lo=[-np.inf], hi=[-1.0])  # 2 q̈₃ <= -1
+    cfg = SaturationConfig(stop_damping=20.0, stop_deceleration=3.0)
+    solver: ProjectorSolver
+    if cls is AugmentedProjectorSolver:
+        solver = AugmentedProjectorSolver(
+            7, [JointDamping(7)], [a, b], config=AugmentedConfig(saturation=cfg)
+        )
+    else:
+        solver = SuccessiveProjectorSolver(
+            7, [JointDamping(7)], [a, b], config=SuccessiveConfig(saturation=cfg)
+        )
+    q, _ = random_state(model, rng)
+    dq = np.array([0.5, -0.01, 0.2, -0.3, 0.0, 0.1, -0.05])
+    snap = model.update(q, dq)
+    res = solver.solve(snap, 0.0, DT, np.zeros(7))
+    assert res.diag.stopped
+    assert any("stop" in e and "conflict" in e for e in res.diag.events), res.diag.events
+    ddq = model.forward_dynamics(q, dq, res.tau)
+    expected = np.clip(-20.0 * dq, -3.0, 3.0)
+    np.testing.assert_allclose(ddq, expected, atol=1e-8)
+    np.testing.assert_allclose(res.ddq, expected, atol=1e-8)
+    assert np.all(ddq * dq <= 0.0)  # every moving joint decelerates
+    assert np.all(np.abs(ddq) <= 3.0 + 1e-9)
+    # Latched: the next cycle brakes again, without a new event; release resumes.
+    res = solver.solve(model.update(q, 0.5 * dq), 0.0, DT, np.zeros(7))
+    assert res.diag.stopped and not res.diag.events
+    assert solver.sjs is not None
+    solver.sjs.release()
+    res = solver.solve(model.update(q, dq), 0.0, DT, np.zeros(7))
+    assert res.diag.stopped and res.diag.events  # still conflicting: stops again
+
+
+def test_more_saturated_rows_than_joints_is_a_conflict(model: RobotModel, rng: np.random.Generator) -> None:
+    """Eight rows in a 7-joint space, each pair independent, cannot all be saturated."""
+    J = np.vstack([np.eye(7), np.ones((1, 7))])
+    lo = np.full(8, -np.inf)
+    hi = np.full(8, 1.0)  # every q̈ <= 1 ...
+    lo[7], hi[7] = 100.0, np.inf  # ... and their sum >= 100
+    box = FixedBox("over", J, lo=lo, hi=hi)
+    solver = AugmentedProjectorSolver(7, [JointDamping(7)], [box])
+    q, dq = random_state(model, rng)
+    res = solver.solve(model.update(q, dq), 0.0, DT, np.zeros(7))
+    assert res.diag.stopped and res.diag.events
+
+
+def simulate(
+    model: RobotModel,
+    solver: Solver,
+    q0: FloatArray,
+    steps: int,
+    tau_ext: FloatArray,
+    tau_ext_seen: FloatArray,
+) -> FloatArray:
+    """ABA acceleration held over each period DT (the box's model, eq. 4.2); joint trajectory."""
+    q, dq = q0.copy(), np.zeros(7)
+    qs = []
+    for _ in range(steps):
+        snap = model.update(q, dq)
+        res = solver.solve(snap, 0.0, DT, tau_ext_seen)
+        ddq = model.forward_dynamics(q, dq, res.tau + tau_ext)
+        q = q + DT * dq + 0.5 * DT**2 * ddq
+        dq = dq + DT * ddq
+        qs.append(q.copy())
+    return np.array(qs)
+
+
+def test_external_torque_in_prediction_keeps_the_limit(model: RobotModel) -> None:
+    """A constant push towards joint 4's upper limit: with τ_ext in the prediction the limit
+    holds; without it (the solver sees zero) the push drives the joint through the limit."""
+    q0 = np.array([0.0, 0.5, 0.0, -1.0, 0.0, 0.6, 0.0])
+    q_max = model.q_max.copy()
+    q_max[3] = -0.7  # a virtual limit 0.3 rad ahead
+    limits = JointLimitBox(model.q_min, q_max, model.dq_max, np.full(7, 20.0))
+    tau_ext = np.zeros(7)
+    tau_ext[3] = 30.0  # pushes q4 up
+    runs = {}
+    for seen in ("aware", "unaware"):
+        posture = JointPosture(7, q0, K=50.0, D=15.0)
+        solver = AugmentedProjectorSolver(7, [posture], [limits])
+        runs[seen] = simulate(model, solver, q0, 1200, tau_ext, tau_ext if seen == "aware" else np.zeros(7))
+    aware, unaware = runs["aware"][:, 3], runs["unaware"][:, 3]
+    assert aware.max() <= -0.7 + 1e-6
+    assert aware.max() > -0.72  # it did reach the limit (the push wins against the posture)
+    assert unaware.max() > -0.7 + 0.01  # τ_ext ignored: the limit is exceeded
+
+
+def test_successive_sjs_keeps_the_higher_priority_projection(
+    model: RobotModel, rng: np.random.Generator
+) -> None:
+    """With successive projectors the saturated rows hold exactly (N_sat is idempotent)."""
+    limits = joint_box(model, margin=0.3, a_max=2.0)
+    task = FrameTask("tcp", "tcp", [0, 1, 2], 7)
+    task.ddx = np.array([30.0, -20.0, 10.0])
+    solver = SuccessiveProjectorSolver(7, [task, JointDamping(7)], [limits])
+    q, dq = random_state(model, rng)
+    snap = model.update(q, dq)
+    res = solver.solve(snap, 0.0, DT, np.zeros(7))
+    assert res.diag.iterations >= 1
+    check_bounds(model, q, dq, res.tau, np.zeros(7), [limits])
