@@ -51,10 +51,16 @@ _CMD_ARRAYS = 2
 
 
 class MessageType(IntEnum):
-    """Message types on the bus."""
+    """Message types on the bus (each body is defined beside the process that publishes it)."""
 
     MONITORING = 1
     COMMAND = 2
+    DIAG = 3
+    """Controller diagnostics (``service/nodes/diag.py``)."""
+    TRUTH = 4
+    """Simulator ground truth (``drivers/mujoco_fri_node.py``)."""
+    HEARTBEAT = 5
+    """Process heartbeat (``service/bus/heartbeat.py``)."""
 
 
 class DecodeError(PhriError):
@@ -121,8 +127,31 @@ def encode_command(msg: CommandMessage, robot_id: int, stamp_ns: int = 0) -> byt
     return bytes(buf)
 
 
+def pack_header(buf: bytearray, mtype: MessageType, robot_id: int, n: int, seq: int, stamp_ns: int) -> None:
+    """Write the common 32-byte header at the start of ``buf`` (for other message types)."""
+    _HEADER.pack_into(buf, 0, MAGIC, SCHEMA_VERSION, mtype, robot_id, n, 0,
+                      seq & 0xFFFFFFFFFFFFFFFF, stamp_ns)
+
+
+def read_header(data: bytes | bytearray | memoryview, expected: MessageType, *, n: int | None = None,
+                robot_id: int | None = None, min_n: int = 1) -> tuple[int, int, int, int]:
+    """Validate the common header; returns ``(robot_id, n, seq, stamp_ns)``.
+
+    Args:
+        data: The received bytes.
+        expected: The message type the receiver expects.
+        n: Expected dimension (None: any in ``min_n..MAX_JOINTS``).
+        robot_id: Expected robot id (None: any).
+        min_n: Smallest admissible dimension (0 for messages without joint vectors).
+
+    Raises:
+        DecodeError: truncated, bad_magic, bad_version, bad_type, bad_robot, bad_dimension.
+    """
+    return _header(data, expected, n, robot_id, min_n)
+
+
 def _header(data: bytes | bytearray | memoryview, expected: MessageType, n_expected: int | None,
-            robot_id: int | None) -> tuple[int, int, int, int]:
+            robot_id: int | None, min_n: int = 1) -> tuple[int, int, int, int]:
     if len(data) < HEADER_SIZE:
         raise DecodeError("truncated", f"{len(data)} bytes, header needs {HEADER_SIZE}")
     magic, version, mtype, rid, n, _reserved, seq, stamp = _HEADER.unpack_from(data, 0)
@@ -134,8 +163,9 @@ def _header(data: bytes | bytearray | memoryview, expected: MessageType, n_expec
         raise DecodeError("bad_type", f"expected type {int(expected)}, got {mtype}")
     if robot_id is not None and rid != robot_id:
         raise DecodeError("bad_robot", f"expected robot id {robot_id}, got {rid}")
-    if not 0 < n <= MAX_JOINTS or (n_expected is not None and n != n_expected):
-        raise DecodeError("bad_dimension", f"expected {n_expected or f'1..{MAX_JOINTS}'} joints, got {n}")
+    if not min_n <= n <= MAX_JOINTS or (n_expected is not None and n != n_expected):
+        want = n_expected if n_expected is not None else f"{min_n}..{MAX_JOINTS}"
+        raise DecodeError("bad_dimension", f"expected {want} joints, got {n}")
     return rid, n, seq, stamp
 
 

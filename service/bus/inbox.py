@@ -1,0 +1,127 @@
+"""Receive the samples of one key on the calling thread, with a deadline.
+
+A blocking ``recv`` on a Zenoh channel is the fastest way to wait for a message from Python (the
+GIL is released, the wake-up comes straight from Zenoh's thread), but it has no timeout. `Inbox`
+adds one: a small waker thread publishes a session-local, marked, empty sample on the same key
+when an armed deadline passes, which ends the wait. The waker only runs while a wait is armed;
+it never touches the received data.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+
+import zenoh
+
+from service.bus.session import undeclare
+
+
+class Inbox:
+    """A subscriber read by the calling thread, with `recv` deadlines.
+
+    Args:
+        session: The process's session.
+        key: Key expression to subscribe to.
+        capacity: Channel capacity [samples].
+        keep_newest: True: a ring channel that drops the oldest samples when full (state
+            streams); False: a FIFO channel (nothing is dropped unless Zenoh drops it).
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, *, capacity: int = 16,
+                 keep_newest: bool = True) -> None:
+        self.key = key
+        handler: zenoh.handlers.RingChannel[zenoh.Sample] | zenoh.handlers.FifoChannel[zenoh.Sample]
+        if keep_newest:
+            handler = zenoh.handlers.RingChannel(max(capacity, 4))
+        else:
+            handler = zenoh.handlers.FifoChannel(max(capacity, 4))
+        self._sub = session.declare_subscriber(key, handler)
+        self._wake = session.declare_publisher(key, allowed_destination=zenoh.Locality.SESSION_LOCAL)
+        self._token = os.urandom(16)
+        self._cv = threading.Condition(threading.Lock())
+        self._deadline = math.inf
+        self._closed = False
+        self.wakes = 0
+        self._thread = threading.Thread(target=self._run, name=f"inbox:{key}", daemon=True)
+        self._thread.start()
+
+    def _is_wake(self, sample: zenoh.Sample) -> bool:
+        att = sample.attachment
+        return att is not None and att.to_bytes() == self._token
+
+    def poll(self) -> zenoh.Sample | None:
+        """The next received sample, or None at once if there is none."""
+        while True:
+            s = self._sub.try_recv()
+            if s is None or not self._is_wake(s):
+                return s
+
+    def recv(self, deadline: float) -> zenoh.Sample | None:
+        """Wait for the next sample until ``deadline`` (``time.perf_counter()`` [s]).
+
+        Returns:
+            The sample, or None if the deadline passed first. A signal handler runs within
+            about 0.1 s even while waiting.
+        """
+        s = self.poll()
+        if s is not None or time.perf_counter() >= deadline:
+            return s
+        with self._cv:
+            self._deadline = deadline
+            self._cv.notify()
+        try:
+            while True:
+                s = self._sub.recv()
+                if not self._is_wake(s):
+                    return s
+                if time.perf_counter() >= deadline:
+                    return None
+        finally:
+            with self._cv:
+                self._deadline = math.inf
+
+    def recv_newest(self, deadline: float) -> tuple[zenoh.Sample | None, int]:
+        """Like `recv`, then drain what else is queued; returns the newest and how many were skipped."""
+        s = self.recv(deadline)
+        skipped = 0
+        if s is None:
+            return None, 0
+        while True:
+            nxt = self.poll()
+            if nxt is None:
+                return s, skipped
+            s = nxt
+            skipped += 1
+
+    def _run(self) -> None:
+        with self._cv:
+            while not self._closed:
+                if math.isinf(self._deadline):
+                    self._cv.wait()
+                    continue
+                remaining = self._deadline - time.perf_counter()
+                if remaining > 0:
+                    self._cv.wait(remaining)
+                    continue
+                self._deadline = math.inf
+                self.wakes += 1
+                self._cv.release()
+                try:
+                    self._wake.put(b"", attachment=self._token)
+                except zenoh.ZError:
+                    return
+                finally:
+                    self._cv.acquire()
+
+    def close(self) -> None:
+        """Stop the waker and undeclare the subscriber (idempotent)."""
+        with self._cv:
+            if self._closed:
+                return
+            self._closed = True
+            self._cv.notify()
+        self._thread.join(timeout=1.0)
+        undeclare(self._wake, self._sub)

@@ -1,0 +1,101 @@
+"""Zenoh session factory: peer mode, explicit endpoints, no scouting, finite connect timeout.
+
+Open a session only after any ``fork()``: Zenoh's runtime threads do not survive a fork. Every
+process of the cell opens exactly one session with `open_session`.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+
+import zenoh
+from pydantic import Field, field_validator
+
+from service.config.base import StrictModel
+from service.errors import PhriError
+
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|unixsock-stream|ws)/\S+$")
+
+
+class BusError(PhriError):
+    """The bus cannot be opened or used as configured."""
+
+
+class BusConfig(StrictModel):
+    """Zenoh settings of one process.
+
+    Attributes:
+        listen: Endpoints this process listens on, e.g. ``tcp/127.0.0.1:7447`` (empty: none).
+        connect: Endpoints this process connects to; it keeps retrying the ones that are down.
+        connect_timeout_ms: How long opening the session waits for the connect endpoints [ms];
+            the session opens anyway after it and keeps retrying in the background.
+        retry_min_ms: First reconnection period [ms].
+        retry_max_ms: Largest reconnection period [ms] (the period doubles up to it).
+        lowlatency: Zenoh's low-latency transport (no fragmentation; every peer must agree).
+    """
+
+    listen: list[str] = Field(default_factory=list)
+    connect: list[str] = Field(default_factory=list)
+    connect_timeout_ms: int = Field(default=1000, gt=0, le=60_000)
+    retry_min_ms: int = Field(default=100, gt=0)
+    retry_max_ms: int = Field(default=500, gt=0)
+    lowlatency: bool = False
+
+    @field_validator("listen", "connect")
+    @classmethod
+    def _endpoints(cls, value: list[str]) -> list[str]:
+        for ep in value:
+            if not _ENDPOINT.match(ep):
+                raise ValueError(
+                    f"endpoint {ep!r}: expected '<protocol>/<address>', e.g. 'tcp/127.0.0.1:7447'"
+                )
+        return value
+
+
+def zenoh_config(cfg: BusConfig) -> zenoh.Config:
+    """The Zenoh configuration for ``cfg`` (peer mode, multicast and gossip scouting off)."""
+    c = zenoh.Config()
+    entries: list[tuple[str, object]] = [
+        ("mode", "peer"),
+        ("listen/endpoints", list(cfg.listen)),
+        ("connect/endpoints", list(cfg.connect)),
+        ("connect/timeout_ms", cfg.connect_timeout_ms),
+        ("connect/exit_on_failure", False),
+        ("connect/retry", {"period_init_ms": cfg.retry_min_ms,
+                           "period_max_ms": max(cfg.retry_min_ms, cfg.retry_max_ms),
+                           "period_increase_factor": 2}),
+        ("listen/exit_on_failure", True),
+        ("scouting/multicast/enabled", False),
+        ("scouting/gossip/enabled", False),
+        ("timestamping/enabled", False),
+        ("transport/unicast/lowlatency", cfg.lowlatency),
+    ]
+    if cfg.lowlatency:
+        entries.append(("transport/unicast/qos/enabled", False))
+    for key, value in entries:
+        c.insert_json5(key, json.dumps(value))
+    return c
+
+
+def open_session(cfg: BusConfig) -> zenoh.Session:
+    """Open the process's Zenoh session.
+
+    Raises:
+        BusError: Zenoh refused the configuration or an endpoint (e.g. the port is taken).
+    """
+    try:
+        return zenoh.open(zenoh_config(cfg))
+    except zenoh.ZError as exc:
+        raise BusError(
+            f"cannot open the Zenoh session (listen {cfg.listen}, connect {cfg.connect}): {exc}"
+        ) from exc
+
+
+def undeclare(*entities: object) -> None:
+    """Undeclare Zenoh entities (publishers, subscribers, queryables, tokens), ignoring errors."""
+    for ent in entities:
+        try:
+            ent.undeclare()  # type: ignore[attr-defined]
+        except zenoh.ZError:
+            pass

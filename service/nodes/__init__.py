@@ -1,0 +1,1 @@
+"""The cell processes wrapping the control core: controller node, diagnostics, process helpers."""

@@ -1,0 +1,59 @@
+"""What every cell process shares: stop on SIGTERM/SIGINT, CPU pinning, logging."""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+from types import FrameType
+
+from service.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+
+class StopFlag:
+    """Becomes true on SIGTERM or SIGINT (the main loop checks it and stops cleanly).
+
+    Installs the handlers on construction (main thread only). A second signal while stopping
+    raises `KeyboardInterrupt` so a stuck shutdown can still be broken.
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._handle)
+
+    def _handle(self, signum: int, _frame: FrameType | None) -> None:
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def __bool__(self) -> bool:
+        return self.signum is not None
+
+    @property
+    def name(self) -> str:
+        """Name of the signal received ("" if none)."""
+        return "" if self.signum is None else signal.Signals(self.signum).name
+
+
+def pin_cpus(cpus: list[int] | None) -> list[int]:
+    """Restrict this process to ``cpus`` (``None`` or empty: leave it); returns the CPUs now used.
+
+    Raises:
+        ConfigError: A CPU does not exist or may not be used.
+    """
+    if cpus:
+        try:
+            os.sched_setaffinity(0, set(cpus))
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"cpu: cannot pin to CPUs {cpus}: {exc}") from exc
+        log.info("pinned to CPUs %s", sorted(cpus))
+    return sorted(os.sched_getaffinity(0))
+
+
+def setup_logging(verbose: bool = False) -> None:
+    """Log lines with time, level and process name to stderr."""
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
+                        format="%(asctime)s %(levelname)s %(name)s[%(process)d]: %(message)s")
