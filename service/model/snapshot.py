@@ -1,7 +1,8 @@
 """The per-cycle model snapshot: computed once by `RobotModel.update`, then only read.
 
-All arrays are read-only views of buffers owned by the `RobotModel`; they are refreshed in place
-every cycle, so a consumer that needs a value beyond the cycle must copy it.
+All arrays are read-only views of buffers owned by the `RobotModel` (its own buffers or those of
+its pinocchio ``Data``); they are refreshed in place every cycle, so a consumer that needs a value
+beyond the cycle must copy it. Writing to any of them raises ``ValueError``.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from service.errors import PhriError
+from service.errors import ModelError, PhriError
 
 FloatArray = NDArray[np.float64]
 
@@ -54,13 +55,12 @@ class ModelSnapshot:
         dq: Joint velocities [rad/s], shape (nv,).
         M: Joint-space inertia matrix [kg·m²], symmetric, shape (nv, nv).
         M_inv: Its inverse, symmetric, shape (nv, nv).
-        L: Lower Cholesky factor, ``M = L Lᵀ``, shape (nv, nv).
         nu: Coriolis and centrifugal torques ``ν = C(q, q̇) q̇`` [Nm], shape (nv,).
         g: Gravity torques [Nm], shape (nv,). Dynamics: ``M q̈ + ν + g = τ + τ_ext``.
         frames: Frame name -> `FrameState` for every frame the model was asked to track.
     """
 
-    __slots__ = ("L", "M", "M_inv", "dq", "frames", "g", "nu", "q", "t")
+    __slots__ = ("M", "M_inv", "_L", "_L_buf", "_L_stale", "dq", "frames", "g", "nu", "q", "t")
 
     def __init__(
         self,
@@ -74,15 +74,40 @@ class ModelSnapshot:
         g: FloatArray,
         frames: dict[str, FrameState],
     ) -> None:
+        """Wrap the owner's buffers; ``L`` is the buffer the Cholesky factor is written to."""
         self.t = 0.0
         self.q = _readonly(q)
         self.dq = _readonly(dq)
         self.M = _readonly(M)
         self.M_inv = _readonly(M_inv)
-        self.L = _readonly(L)
+        self._L_buf = L
+        self._L = _readonly(L)
+        self._L_stale = True
         self.nu = _readonly(nu)
         self.g = _readonly(g)
         self.frames = frames
+
+    @property
+    def L(self) -> FloatArray:
+        """Lower Cholesky factor of M, ``M = L Lᵀ``, shape (nv, nv).
+
+        Computed from `M` on the first read after each update (most cycles never need it).
+
+        Raises:
+            ModelError: If M is not positive definite.
+        """
+        if self._L_stale:
+            try:
+                np.copyto(self._L_buf, np.linalg.cholesky(self.M))
+            except np.linalg.LinAlgError as exc:
+                raise ModelError(f"M is not positive definite at q = {self.q.tolist()}") from exc
+            self._L_stale = False
+        return self._L
+
+    def _mark_updated(self, t: float) -> None:
+        """Called by the owner after it refreshed the buffers for time ``t`` [s]."""
+        self.t = t
+        self._L_stale = True
 
     @property
     def nv(self) -> int:
