@@ -106,7 +106,8 @@ def limit_metrics(
         ``acceleration_max_violation_rel`` (fractions of the limit); 0 when never exceeded.
     """
     pv = _violation(x, lo, hi)
-    span = np.where(np.isfinite(hi - lo), hi - lo, np.maximum(np.abs(np.where(np.isfinite(hi), hi, lo)), 1.0))
+    one_sided = np.abs(np.where(np.isfinite(hi), hi, lo))
+    span = np.where(np.isfinite(hi - lo), hi - lo, np.maximum(one_sided, 1e-6))
     out = {
         "position_max_violation": float(pv.max(initial=0.0)),
         "position_max_violation_rel": float((pv / span).max(initial=0.0)),

@@ -25,7 +25,7 @@ def write_rrd(rec: Recording, model: RobotModel, path: Path, *, name: str, fps: 
     Returns:
         ``path``.
     """
-    stream = rr.RecordingStream(f"phri/{name}")
+    stream = rr.RecordingStream(f"phri_{name}")
     stream.save(str(path))
     t = rec["t"]
     idx = [rr.TimeColumn("t", duration=t)]
