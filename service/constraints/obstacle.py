@@ -1,0 +1,203 @@
+"""Obstacle avoidance from critical points (thesis eq. 4.14-4.19).
+
+One row per configured (robot body, obstacle) pair, fed by a `CriticalPointSource`. With the
+critical points ``x_c,r`` (robot) and ``x_c,o`` (obstacle) and their signed distance ``d_o``:
+
+- direction ``u_c = (x_c,o - x_c,r) / ‖x_c,o - x_c,r‖`` (eq. 4.14), negated when the bodies
+  penetrate so that it always points from the robot into the obstacle;
+- coordinate ``c = -d_o`` (the approach), limit ``c ≤ -d_s``, so ``d_max = d_o - d_s``
+  (eq. 4.16-4.17) and the upper side of `shape_box` brakes the approach with ``|a_min|``;
+- ``J_c = u_cᵀ J_p`` (eq. 4.15) with ``J_p`` the Jacobian of the robot point (a point fixed on its
+  frame), and ``ċ = J_c q̇ - u_cᵀ ẋ_c,o`` (eq. 4.18-4.19: the obstacle point's velocity enters);
+- ``J̇_c q̇ = u_cᵀ J̇_p q̇``: the direction and the critical points are held over the period,
+  as in the thesis. For a robot point against a convex obstacle this over-estimates the
+  approach acceleration (the neglected term, ``-‖(I - u uᵀ) ṗ_r‖² / ρ`` for a sphere obstacle of
+  centre distance ``ρ``, is never positive), so the row is conservative. The rotation of the
+  surface point of a robot sphere and the sliding of a capsule's nearest point add terms of
+  either sign that are neglected too;
+- ``c̈_min = -inf`` (the thesis: the robot may always move away).
+
+**Inactive rows.** A pair without a critical point (``None``: out of the source's range) and a pair
+farther than ``activation`` from the safe distance give ``±inf`` (``c = -inf`` when missing).
+
+**Stale data.** A critical point older than the snapshot (``age = t - timestamp > 0``) is made
+conservative: the distance is reduced by ``(‖ẋ_c,o‖ + ‖ṗ_r‖) · age``, the farthest the pair can
+have closed since.
+
+**Touching points** (``‖x_c,o - x_c,r‖ < 1e-9``): the row keeps its last direction, else uses the
+direction from the frame origin to ``x_c,o``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+from pydantic import Field
+
+from service.config.base import StrictModel
+from service.constraints.analytic_obstacles import AnalyticObstaclesConfig
+from service.constraints.critical_point import CriticalPointSource
+from service.constraints.frame_rows import norm3, point_row, point_velocity
+from service.constraints.shaped import ShapedConstraint
+from service.constraints.shaping import DEFAULT_RECOVERY_RATE, ShapingLimits, make_limits
+from service.errors import ConfigError, SafetyStop
+from service.model.snapshot import ModelSnapshot
+
+if TYPE_CHECKING:
+    from service.model.robot_model import RobotModel
+
+_TOUCH = 1e-9
+
+
+class ObstacleConfig(StrictModel):
+    """YAML keys of the obstacle-avoidance constraint.
+
+    Attributes:
+        kind: ``obstacle``.
+        name: Constraint name.
+        safe_distance: ``d_s`` [m] kept between robot and obstacle surfaces.
+        approach_velocity_max: Largest approach speed ``v_max`` [m/s] within the activation
+            distance.
+        braking: Deceleration available to stop an approach ``|a_min|`` [m/s²].
+        approach_acceleration_max: Largest approach acceleration ``a_max`` [m/s²]; default none.
+        recovery_rate: ``ω`` [1/s] of the return when closer than ``d_s`` (see `shape_box`).
+        activation: Rows farther than this from ``d_s`` are inactive [m]; default
+            ``max(0.1, 1.5 v_max² / (2 |a_min|))`` (``inf`` if ``v_max`` is).
+        source: Where the critical points come from (``analytic``: in-process spheres/boxes).
+        geometry: Bodies, obstacles and pairs of the analytic source.
+    """
+
+    kind: Literal["obstacle"]
+    name: str = Field(default="obstacles", min_length=1)
+    safe_distance: float = Field(ge=0.0, allow_inf_nan=False)
+    approach_velocity_max: float = Field(default=math.inf, gt=0.0)
+    braking: float = Field(gt=0.0, allow_inf_nan=False)
+    approach_acceleration_max: float = Field(default=math.inf, gt=0.0)
+    recovery_rate: float = Field(default=DEFAULT_RECOVERY_RATE, gt=0.0, allow_inf_nan=False)
+    activation: float | None = Field(default=None, ge=0.0)
+    source: Literal["analytic"] = "analytic"
+    geometry: AnalyticObstaclesConfig
+
+    def limits(self, rows: int) -> ShapingLimits:
+        """Limits of ``rows`` identical rows."""
+        act = self.activation
+        if act is None:
+            v = self.approach_velocity_max
+            act = max(0.1, 1.5 * v * v / (2.0 * self.braking)) if math.isfinite(v) else math.inf
+        return make_limits(
+            rows, c_max=-self.safe_distance, v_max=self.approach_velocity_max, a_min=-self.braking,
+            a_max=self.approach_acceleration_max, recovery_rate=self.recovery_rate, activation=act,
+            where=f"constraint {self.name!r}: ",
+        )
+
+    def build(self, model: RobotModel) -> ObstacleConstraint:
+        """Create the constraint and its analytic source for ``model``."""
+        source = self.geometry.build()
+        return ObstacleConstraint(model.nv, source, self.limits(len(source.pairs)), name=self.name)
+
+
+class ObstacleConstraint(ShapedConstraint):
+    """Distance rows ``-d_o ≤ -d_s`` of every pair of a critical-point source (eq. 4.14-4.19).
+
+    Args:
+        nv: Number of joints.
+        source: The critical-point source (fixed pairs, one row each).
+        limits: Limits of the rows (``c_max = -d_s``, approach speed, braking).
+        name: Constraint name.
+
+    Attributes:
+        direction: ``u_c`` of every row of the last cycle, shape (m, 3).
+        missing: Rows without a critical point in the last cycle.
+        stale: Rows whose critical point was older than the snapshot in the last cycle.
+    """
+
+    def __init__(
+        self, nv: int, source: CriticalPointSource, limits: ShapingLimits, *, name: str = "obstacles"
+    ) -> None:
+        m = len(source.pairs)
+        if limits.dim != m:
+            raise ConfigError(f"constraint {name!r}: expected limits for {m} pairs, got {limits.dim}")
+        if m == 0:
+            raise ConfigError(f"constraint {name!r}: the source has no pairs")
+        super().__init__(name, nv, limits)
+        self.source = source
+        self.direction = np.zeros((m, 3))
+        self.missing = np.zeros(m, dtype=bool)
+        self.stale = np.zeros(m, dtype=bool)
+        self._has_dir = np.zeros(m, dtype=bool)
+        self._diff = np.zeros(3)
+        self._r = np.zeros(3)
+        self._vp = np.zeros(3)
+        self._tmp = np.zeros((2, 3))
+        self._tmp_row = np.zeros(nv)
+
+    @property
+    def pairs(self) -> tuple[str, ...]:
+        """Names of the rows' pairs."""
+        return self.source.pairs
+
+    @property
+    def frames(self) -> tuple[str, ...]:
+        """Frames the source's critical points refer to."""
+        return self.source.frames
+
+    def _update(self, snap: ModelSnapshot) -> None:
+        points = self.source.critical_points(snap)
+        if len(points) != self.dim:
+            raise SafetyStop(
+                f"constraint {self.name!r}: expected {self.dim} critical points, got {len(points)}"
+            )
+        self.missing[:] = False
+        self.stale[:] = False
+        for i, cp in enumerate(points):
+            if cp is None:
+                self._row_missing(i)
+                continue
+            if not (
+                math.isfinite(cp.distance) and np.isfinite(cp.robot_point).all()
+                and np.isfinite(cp.obstacle_point).all() and np.isfinite(cp.obstacle_velocity).all()
+            ):
+                raise SafetyStop(
+                    f"constraint {self.name!r}: pair {self.pairs[i]!r}: non-finite critical point"
+                )
+            f = snap.frame(cp.frame)
+            u = self.direction[i]
+            np.subtract(cp.obstacle_point, cp.robot_point, out=self._diff)
+            gap = norm3(self._diff)
+            if gap > _TOUCH:
+                np.multiply(self._diff, (1.0 if cp.distance >= 0.0 else -1.0) / gap, out=u)
+            elif not self._has_dir[i]:
+                np.subtract(cp.obstacle_point, f.p, out=self._diff)
+                gap = norm3(self._diff)
+                if gap <= _TOUCH:
+                    self._row_missing(i)
+                    continue
+                np.divide(self._diff, gap, out=u)
+            self._has_dir[i] = True
+            np.subtract(cp.robot_point, f.p, out=self._r)
+            self._dJdq[i] = point_row(f, self._r, u, self._J[i], self._tmp, self._tmp_row)
+            v_rob = float(self._J[i] @ snap.dq)
+            v_obs = float(u @ cp.obstacle_velocity)
+            self._dc[i] = v_rob - v_obs
+            dist = cp.distance
+            age = snap.t - cp.timestamp
+            if age > 0.0:
+                point_velocity(f, self._r, self._vp)
+                dist -= (norm3(cp.obstacle_velocity) + norm3(self._vp)) * age
+                self.stale[i] = True
+            self._c[i] = -dist
+
+    def _row_missing(self, i: int) -> None:
+        self.missing[i] = True
+        self._inactive[i] = True
+        self._J[i] = 0.0
+        self._dJdq[i] = 0.0
+        self._dc[i] = 0.0
+        self._c[i] = self.c_max[i] - 1.0  # finite stand-in for shaping; reported as -inf
+
+    def _after_shaping(self) -> None:
+        self._lo[:] = -math.inf
+        if self.missing.any():
+            np.copyto(self._c, -math.inf, where=self.missing)

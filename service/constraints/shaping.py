@@ -1,0 +1,477 @@
+"""The shared acceleration-box shaping of unilateral constraints (thesis eq. 3.11-3.19, 4.4-4.12).
+
+Every constraint row is a coordinate ``c`` with limits
+
+    c_min ≤ c ≤ c_max,   v_min ≤ ċ ≤ v_max,   a_min ≤ c̈ ≤ a_max,
+
+and the control holds ``c̈`` constant over one control period ``δt`` (zero-order hold), so that
+``ċ⁺ = ċ + c̈ δt`` and ``c⁺ = c + ċ δt + ½ c̈ δt²`` (eq. 4.2). `shape_box` turns the current
+``(c, ċ)`` of every row into the admissible box ``[c̈_min, c̈_max]`` (eq. 4.10). The derivation is
+given for the upper side; the lower side is its mirror image (``c → -c``, ``c_max → -c_min``,
+``v_max → -v_min``, ``a_min ↔ -a_max``).
+
+**Inside the limit** (``d = c_max - c ≥ 0``), the upper bound is the minimum of
+
+1. the position term of eq. 4.5: ``2 (d - ċ δt) / δt²`` (``c⁺ ≤ c_max``);
+2. the velocity term of eq. 4.4: ``(v_max - ċ) / δt`` (``ċ⁺ ≤ v_max``);
+3. the shaped-velocity term that replaces ``√(2 a d)`` of eq. 4.8, written for discrete time
+   (the thesis cites [Del18] for this). The set ``ċ ≤ √(2 b d)`` (``b`` the braking deceleration)
+   is the set from which the coordinate can still stop before ``c_max``. Requiring the *next*
+   state to lie in it, ``ċ⁺² ≤ 2 b (d - ċ δt - ½ c̈ δt²)`` with ``ċ⁺ = ċ + c̈ δt``, gives
+   ``ċ⁺² + b δt ċ⁺ - b (2d - ċ δt) ≤ 0``, hence, with ``s = 2d - ċ δt ≥ 0``,
+
+       ċ⁺ ≤ y* = s / (δt/2 + √(δt²/4 + s/b)),    c̈ ≤ (y* - ċ) / δt.
+
+   (``s < 0`` means ``ċ δt > 2d``; then every ``ċ⁺`` that term 1 allows is negative, and
+   term 1 alone is exact.) From any state with ``ċ ≤ √(2 b d)`` the deceleration ``c̈ = -b``
+   satisfies this bound (expand both sides: it reduces to ``ċ² ≤ 2 b d``), so the set is
+   invariant: starting inside it the box never asks for more than ``b`` and the limit is never
+   crossed. The printed form, ``(min(v_max, √(2 b d)) - ċ) / δt``, evaluates the root at the
+   current instead of the next position; in discrete time it lets the coordinate overshoot
+   (3.4 mm at δt = 5 ms in ``test_printed_forms_overshoot_where_the_shaping_does_not``) and
+   then asks for more than ``b``. The rationalised form above has no cancellation and tends to
+   term 1 for ``b → ∞``.
+4. ``a_max``.
+
+**Which deceleration brakes which side.** Stopping before the *upper* limit needs a negative
+acceleration, so ``b = |a_min|`` there, and stopping before the *lower* limit needs a positive
+one, ``b = a_max``. Eq. 4.8 prints ``a_max`` for the upper side; eq. 4.9 prints ``a_max`` for the
+lower side, which is right (a note in DESIGN.md asks for ``|a_min|`` there; that would be the
+deceleration of the wrong direction and lets the coordinate overshoot when ``|a_min| > a_max``,
+see the tests). For symmetric limits all forms agree.
+
+**Past the limit** (``e = c - c_max > 0``, e.g. a human pushed the coordinate through it, or a
+tracking error). Eq. 3.16-3.17 fall back to ``v_max``, which leaves term 1,
+``2 (d - ċ δt) / δt²``: a dead-beat return in one period, i.e. an acceleration of order
+``e / δt²`` (2000 m/s² for 1 mm at 1 ms), and a box that can be empty. Here the upper bound
+becomes a return that tracks a target return rate ``r(e)`` with gain ``2ω``,
+
+    c̈_max = min(-2ω (ċ + r(e)), (v_max - ċ) / δt),   r(e) = min(ω e / 2, √(a_max e)),
+
+with the recovery rate ``ω`` [1/s] of the row. For small ``e`` this is
+``c̈_max = -ω² e - 2ω ċ``: a critically damped unit-mass spring-damper with time constant
+``1/ω``, so a coordinate released past its limit (the task still pushing outwards, ``c̈ = c̈_max``)
+returns monotonically and without a step in the commanded acceleration, and a coordinate still
+moving outwards is braked by ``2ω ċ``. For large ``e`` the return rate is capped by the braking
+curve ``√(2 β e)`` with ``β = a_max / 2`` (half the deceleration that can stop the return, the
+other half left to the tracking), so the coordinate arrives at the limit slowly instead of
+overshooting into the admissible range. The law is continuous and Lipschitz in ``(c, ċ)``
+(``r`` is Lipschitz: the linear branch is the smaller one near 0), equals the inside value 0 at
+``(e, ċ) = (0, 0)`` (a coordinate resting on its limit sees one law), and its jerk is bounded by
+``2ω |c̈| + ω² |ċ|``. A positive ``c̈_max`` past the limit only occurs while the coordinate is
+already returning faster than ``r(e)`` (it brakes the return, it never pushes outwards).
+
+**Bounds and feasibility.** Each active side is then clipped into ``[a_min, a_max]`` (so neither
+bound ever asks for more than the acceleration limits, eq. 4.11-4.12), which also clips the inside
+terms of a state that can no longer stop in time (it brakes with ``b`` and crosses the limit by at
+most what the physics allows; the return law takes over). If the two sides still conflict
+(``c̈_min > c̈_max``, possible only when both sides are violated at once, e.g. a range narrower
+than the braking distance), both are set to their midpoint, so the box is never empty.
+
+**Inactive sides.** A side whose position, velocity and acceleration limits are all infinite stays
+at ``±inf``. A side whose distance to its position limit exceeds the row's ``activation``
+distance is also inactive (``±inf``); ``activation = inf`` (the default) keeps every side active,
+as in the thesis. An infinite position limit with a finite activation makes that side inactive.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import Field, model_validator
+
+from service.config.base import Angle, StrictModel
+from service.errors import ConfigError, ShapeError, check_shape
+from service.model.snapshot import FloatArray
+
+DEFAULT_RECOVERY_RATE = 20.0
+"""Default recovery rate ``ω`` [1/s] of the return law past a limit (time constant 50 ms)."""
+
+_ACTIVE_TOL = 1e-9
+
+
+class ShapingLimits(NamedTuple):
+    """Limits of ``m`` constraint rows (arrays of shape (m,), read by `shape_box`).
+
+    Attributes:
+        c_min: Lower position limits [m or rad] (``-inf``: none).
+        c_max: Upper position limits [m or rad] (``+inf``: none).
+        v_min: Lower velocity limits [m/s or rad/s], ``≤ 0`` (``-inf``: none).
+        v_max: Upper velocity limits, ``≥ 0`` (``+inf``: none).
+        a_min: Lower acceleration limits [m/s² or rad/s²], ``< 0``; ``|a_min|`` is also the
+            braking deceleration towards ``c_max`` (``-inf``: unlimited).
+        a_max: Upper acceleration limits, ``> 0``; also the braking deceleration towards
+            ``c_min`` (``+inf``: unlimited).
+        recovery_rate: ``ω`` [1/s] of the return law past a limit, ``> 0`` and finite.
+        activation: Distance to a position limit [m or rad] beyond which that side is inactive
+            (``+inf``: always active), ``≥ 0``.
+    """
+
+    c_min: FloatArray
+    c_max: FloatArray
+    v_min: FloatArray
+    v_max: FloatArray
+    a_min: FloatArray
+    a_max: FloatArray
+    recovery_rate: FloatArray
+    activation: FloatArray
+
+    @property
+    def dim(self) -> int:
+        """Number of rows m."""
+        return int(self.c_min.shape[0])
+
+
+Scalar = float | Sequence[float] | FloatArray
+
+
+def _row(name: str, value: Scalar, m: int) -> FloatArray:
+    arr = np.array(value, dtype=float)
+    if arr.ndim == 0:
+        return np.full(m, float(arr))
+    if arr.shape != (m,):
+        raise ShapeError(f"{name}: expected a scalar or shape ({m},), got {arr.shape}")
+    return arr.copy()
+
+
+def make_limits(
+    m: int,
+    *,
+    c_min: Scalar = -math.inf,
+    c_max: Scalar = math.inf,
+    v_min: Scalar = -math.inf,
+    v_max: Scalar = math.inf,
+    a_min: Scalar = -math.inf,
+    a_max: Scalar = math.inf,
+    recovery_rate: Scalar = DEFAULT_RECOVERY_RATE,
+    activation: Scalar = math.inf,
+    where: str = "",
+) -> ShapingLimits:
+    """Build and validate `ShapingLimits` for ``m`` rows (scalars are broadcast).
+
+    Args:
+        m: Number of rows.
+        c_min: Lower position limits [m or rad].
+        c_max: Upper position limits.
+        v_min: Lower velocity limits, ``≤ 0``.
+        v_max: Upper velocity limits, ``≥ 0``.
+        a_min: Lower acceleration limits, ``< 0``.
+        a_max: Upper acceleration limits, ``> 0``.
+        recovery_rate: ``ω`` [1/s], finite and ``> 0``.
+        activation: Activation distances, ``≥ 0`` (``inf``: always active).
+        where: Prefix of error messages (e.g. the constraint name).
+
+    Returns:
+        The limits (new arrays).
+
+    Raises:
+        ShapeError: If an array does not have ``m`` values.
+        ConfigError: If a limit is NaN or out of its range, or ``c_min ≥ c_max``.
+    """
+    lim = ShapingLimits(
+        _row("c_min", c_min, m), _row("c_max", c_max, m), _row("v_min", v_min, m),
+        _row("v_max", v_max, m), _row("a_min", a_min, m), _row("a_max", a_max, m),
+        _row("recovery_rate", recovery_rate, m), _row("activation", activation, m),
+    )
+    for key, arr in zip(lim._fields, lim, strict=True):
+        if np.isnan(arr).any():
+            raise ConfigError(f"{where}{key}: NaN in {arr.tolist()}")
+    checks = (
+        ("c_min < c_max", lim.c_min < lim.c_max),
+        ("v_min <= 0", lim.v_min <= 0.0),
+        ("v_max >= 0", lim.v_max >= 0.0),
+        ("a_min < 0", lim.a_min < 0.0),
+        ("a_max > 0", lim.a_max > 0.0),
+        ("0 < recovery_rate < inf", (lim.recovery_rate > 0.0) & np.isfinite(lim.recovery_rate)),
+        ("activation >= 0", lim.activation >= 0.0),
+        ("c_min < inf", lim.c_min < math.inf),
+        ("c_max > -inf", lim.c_max > -math.inf),
+    )
+    for text, ok in checks:
+        if not ok.all():
+            bad = np.flatnonzero(~ok).tolist()
+            raise ConfigError(f"{where}limits: expected {text} for every row; violated in rows {bad}")
+    return lim
+
+
+class ShapingWork:
+    """Scratch buffers of `shape_box` for ``m`` rows (keep one per constraint: no allocation).
+
+    Both sides are processed in one pass over ``2m`` stacked entries (the upper side, then the
+    mirrored lower side). The per-side constants derived from a `ShapingLimits` are cached and
+    recomputed only when another limits object is passed.
+    """
+
+    def __init__(self, m: int) -> None:
+        self.m = m
+        n = 2 * m
+        self.c2, self.v2, self.d, self.t, self.x, self.s, self.e, self.y, self.out = (
+            np.zeros(n) for _ in range(9)
+        )
+        self.mask = np.zeros(n, dtype=bool)
+        self.conflict = np.zeros(m, dtype=bool)
+        self._limits: ShapingLimits | None = None
+        # Per-side constants (stacked): limit as an upper bound (finite stand-in), whether there
+        # is none, velocity limit towards it, 1/braking, acceleration range, return law gains,
+        # activation distances.
+        self.limit, self.vlim, self.inv_brake, self.top, self.bottom, self.top_fin = (
+            np.zeros(n) for _ in range(6)
+        )
+        self.half_omega, self.minus_two_omega, self.act = (np.zeros(n) for _ in range(3))
+        self.no_limit = np.zeros(n, dtype=bool)
+        self.any_no_limit = False
+        self.any_activation = False
+
+    def prepare(self, lim: ShapingLimits) -> None:
+        """Cache the stacked per-side constants of ``lim`` (no-op for the cached object)."""
+        if lim is self._limits:
+            return
+        m = self.m
+        if lim.dim != m:
+            raise ShapeError(f"work: expected limits for {m} rows, got {lim.dim}")
+        up, lo = slice(0, m), slice(m, 2 * m)
+        self.limit[up], self.limit[lo] = lim.c_max, -lim.c_min
+        np.logical_not(np.isfinite(self.limit), out=self.no_limit)
+        self.limit[self.no_limit] = 0.0
+        self.any_no_limit = bool(self.no_limit.any())
+        self.vlim[up], self.vlim[lo] = lim.v_max, -lim.v_min
+        brake = np.concatenate([-lim.a_min, lim.a_max])
+        self.inv_brake[:] = 1.0 / brake  # inf -> 0: no velocity shaping, term 1 alone
+        self.top[up], self.top[lo] = lim.a_max, -lim.a_min
+        self.bottom[up], self.bottom[lo] = lim.a_min, -lim.a_max
+        np.minimum(self.top, 1e200, out=self.top_fin)
+        omega = np.concatenate([lim.recovery_rate, lim.recovery_rate])
+        self.half_omega[:] = 0.5 * omega
+        self.minus_two_omega[:] = -2.0 * omega
+        self.act[up], self.act[lo] = lim.activation, lim.activation
+        self.any_activation = bool(np.isfinite(self.act).any())
+        self._limits = lim
+
+
+def shape_box(
+    c: FloatArray,
+    dc: FloatArray,
+    limits: ShapingLimits,
+    dt: float,
+    *,
+    out_lo: FloatArray | None = None,
+    out_hi: FloatArray | None = None,
+    work: ShapingWork | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """Admissible acceleration box ``[c̈_min, c̈_max]`` of every row (eq. 4.4-4.12, see module).
+
+    Args:
+        c: Coordinates ``c ∈ R^m`` [m or rad].
+        dc: Rates ``ċ ∈ R^m``.
+        limits: Row limits (`make_limits`).
+        dt: Control period ``δt`` [s], ``> 0``.
+        out_lo: Buffer for ``c̈_min`` (shape (m,)); allocated if omitted.
+        out_hi: Buffer for ``c̈_max`` (shape (m,)); allocated if omitted.
+        work: Scratch buffers for m rows; allocated if omitted (pass one in the control loop).
+
+    Returns:
+        ``(c̈_min, c̈_max)``: the output buffers. Always ``c̈_min ≤ c̈_max``; finite bounds lie in
+        ``[a_min, a_max]``; inactive sides are ``∓inf``.
+
+    Raises:
+        ShapeError: If an array does not have the rows of ``limits``.
+        ValueError: If ``dt`` is not positive and finite.
+    """
+    m = limits.dim
+    check_shape("c", c, (m,))
+    check_shape("dc", dc, (m,))
+    if not (dt > 0.0 and math.isfinite(dt)):
+        raise ValueError(f"dt: expected a positive finite control period [s], got {dt}")
+    lo = np.empty(m) if out_lo is None else out_lo
+    hi = np.empty(m) if out_hi is None else out_hi
+    check_shape("out_lo", lo, (m,))
+    check_shape("out_hi", hi, (m,))
+    w = ShapingWork(m) if work is None else work
+    if w.m != m:
+        raise ShapeError(f"work: expected buffers for {m} rows, got {w.m}")
+    w.prepare(limits)
+    c2, v2, d, t, x, s, e, y, out, mask = w.c2, w.v2, w.d, w.t, w.x, w.s, w.e, w.y, w.out, w.mask
+    # Stack the upper side (c, ċ) and the mirrored lower side (-c, -ċ); distance to the limit.
+    c2[:m] = c
+    np.negative(c, out=c2[m:])
+    v2[:m] = dc
+    np.negative(dc, out=v2[m:])
+    np.subtract(w.limit, c2, out=d)
+    # Term 1 (eq. 4.5): x = 2 (d - v δt) / δt².
+    np.multiply(v2, dt, out=t)
+    np.subtract(d, t, out=x)
+    x *= 2.0 / (dt * dt)
+    # Term 3: y* = s / (δt/2 + sqrt(δt²/4 + s/b)), s = 2d - v δt; bound (y* - v)/δt where s ≥ 0.
+    np.multiply(d, 2.0, out=s)
+    s -= t
+    np.maximum(s, 0.0, out=e)
+    np.multiply(e, w.inv_brake, out=y)
+    y += 0.25 * dt * dt
+    np.sqrt(y, out=y)
+    y += 0.5 * dt
+    np.divide(e, y, out=y)
+    y -= v2
+    y /= dt
+    np.less(s, 0.0, out=mask)
+    if mask.any():
+        np.copyto(y, math.inf, where=mask)
+    np.minimum(x, y, out=out)
+    # Term 2 (eq. 4.4): (v_lim - v) / δt.
+    np.subtract(w.vlim, v2, out=t)
+    t /= dt
+    np.minimum(out, t, out=out)
+    if w.any_no_limit:
+        np.copyto(out, math.inf, where=w.no_limit)  # no position limit: no position terms
+    # Past the limit (d < 0): min(-2ω (v + r(e)), (v_lim - v)/δt), r = min(ω e / 2, sqrt(a_top e)).
+    np.less(d, 0.0, out=mask)
+    if mask.any():
+        np.negative(d, out=e)
+        np.maximum(e, 0.0, out=e)
+        np.multiply(w.top_fin, e, out=y)
+        np.sqrt(y, out=y)
+        np.multiply(w.half_omega, e, out=s)
+        np.minimum(s, y, out=s)
+        s += v2
+        s *= w.minus_two_omega
+        np.minimum(s, t, out=s)
+        np.copyto(out, s, where=mask)
+    # Acceleration range (eq. 4.11-4.12), then activation.
+    np.minimum(out, w.top, out=out)
+    np.maximum(out, w.bottom, out=out)
+    if w.any_activation:
+        np.greater(d, w.act, out=mask)
+        np.logical_or(mask, w.no_limit, out=mask)  # no position limit: beyond any activation
+        np.copyto(out, math.inf, where=mask)
+    hi[:] = out[:m]
+    np.negative(out[m:], out=lo)
+    # Feasibility: a conflict (both sides violated at once) is split in the middle.
+    np.greater(lo, hi, out=w.conflict)
+    if w.conflict.any():
+        mid = x[:m]
+        np.add(lo, hi, out=mid)
+        mid *= 0.5
+        np.copyto(lo, mid, where=w.conflict)
+        np.copyto(hi, mid, where=w.conflict)
+    return lo, hi
+
+
+def active_rows(
+    ddc: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    *,
+    tol: float = _ACTIVE_TOL,
+    out: NDArray[np.int8] | None = None,
+) -> NDArray[np.int8]:
+    """Which rows an acceleration saturates: ``+1`` at/above ``c̈_max``, ``-1`` at/below ``c̈_min``.
+
+    A row is active on a side when ``c̈`` reaches the bound within ``tol (1 + |bound|)``; infinite
+    bounds are never active. A row with ``c̈_min = c̈_max`` reports ``+1``.
+
+    Args:
+        ddc: Constraint accelerations ``c̈ = J_c q̈ + J̇_c q̇ ∈ R^m``.
+        lo: ``c̈_min ∈ R^m``.
+        hi: ``c̈_max ∈ R^m``.
+        tol: Relative tolerance.
+        out: int8 buffer of shape (m,); allocated if omitted.
+
+    Returns:
+        ``out`` with values in {-1, 0, +1}.
+    """
+    m = lo.shape[0]
+    check_shape("ddc", ddc, (m,))
+    check_shape("hi", hi, (m,))
+    res = np.zeros(m, dtype=np.int8) if out is None else out
+    check_shape("out", res, (m,))
+    res[:] = 0
+    with np.errstate(invalid="ignore"):
+        at_lo = np.isfinite(lo) & (ddc <= lo + tol * (1.0 + np.abs(lo)))
+        at_hi = np.isfinite(hi) & (ddc >= hi - tol * (1.0 + np.abs(hi)))
+    res[at_lo] = -1
+    res[at_hi] = 1
+    return res
+
+
+def saturate(
+    ddc: FloatArray, lo: FloatArray, hi: FloatArray, *, out: FloatArray | None = None
+) -> tuple[FloatArray, int]:
+    """Clip accelerations into the box (``c̈_sat`` of eq. 3.19) and count the rows outside.
+
+    Args:
+        ddc: Constraint accelerations ``c̈ ∈ R^m``.
+        lo: ``c̈_min ∈ R^m``.
+        hi: ``c̈_max ∈ R^m``.
+        out: Buffer of shape (m,) (may be ``ddc`` itself); allocated if omitted.
+
+    Returns:
+        ``(c̈_sat, n)``: the clipped accelerations and the number of rows that were strictly
+        outside ``[c̈_min, c̈_max]``.
+    """
+    m = lo.shape[0]
+    check_shape("ddc", ddc, (m,))
+    check_shape("hi", hi, (m,))
+    res = np.empty(m) if out is None else out
+    check_shape("out", res, (m,))
+    n = int(np.count_nonzero(ddc > hi) + np.count_nonzero(ddc < lo))
+    np.clip(ddc, lo, hi, out=res)
+    return res, n
+
+
+class LinearMotionLimitsConfig(StrictModel):
+    """Velocity, acceleration and recovery keys of a translational row [m/s, m/s²].
+
+    Attributes:
+        velocity_max: Upper velocity limit ``v_max ≥ 0`` [m/s]; ``.inf``: none.
+        velocity_min: Lower velocity limit ``v_min ≤ 0`` [m/s]; default ``-velocity_max``.
+        acceleration_max: ``a_max > 0`` [m/s²]; also the braking deceleration towards the
+            lower position limit.
+        acceleration_min: ``a_min < 0`` [m/s²]; ``|a_min|`` also brakes towards the upper
+            limit; default ``-acceleration_max``.
+        recovery_rate: ``ω`` [1/s] of the return past a limit (see `shape_box`).
+        activation: Distance to a limit [m] beyond which that side is inactive; ``.inf``:
+            always active (thesis).
+    """
+
+    velocity_max: float = Field(default=math.inf, ge=0.0)
+    velocity_min: float | None = Field(default=None, le=0.0)
+    acceleration_max: float = Field(gt=0.0)
+    acceleration_min: float | None = Field(default=None, lt=0.0)
+    recovery_rate: float = Field(default=DEFAULT_RECOVERY_RATE, gt=0.0, allow_inf_nan=False)
+    activation: float = Field(default=math.inf, ge=0.0)
+
+    @model_validator(mode="after")
+    def _no_nan(self) -> LinearMotionLimitsConfig:
+        for key in ("velocity_max", "velocity_min", "acceleration_max", "acceleration_min"):
+            value = getattr(self, key)
+            if value is not None and math.isnan(value):
+                raise ValueError(f"{key}: NaN is not a limit")
+        return self
+
+    def motion_kwargs(self) -> dict[str, float]:
+        """Keyword arguments of `make_limits` (velocity, acceleration, recovery, activation)."""
+        return {
+            "v_max": self.velocity_max,
+            "v_min": -self.velocity_max if self.velocity_min is None else self.velocity_min,
+            "a_max": self.acceleration_max,
+            "a_min": -self.acceleration_max if self.acceleration_min is None else self.acceleration_min,
+            "recovery_rate": self.recovery_rate,
+            "activation": self.activation,
+        }
+
+
+class AngularMotionLimitsConfig(LinearMotionLimitsConfig):
+    """Velocity, acceleration and recovery keys of a rotational row [rad/s, rad/s²].
+
+    Same keys as `LinearMotionLimitsConfig`; YAML may write angles as ``{deg: ...}``;
+    ``activation`` is an angle [rad].
+    """
+
+    velocity_max: Angle = Field(default=math.inf, ge=0.0)
+    velocity_min: Angle | None = Field(default=None, le=0.0)
+    acceleration_max: Angle = Field(gt=0.0)
+    acceleration_min: Angle | None = Field(default=None, lt=0.0)
+    activation: Angle = Field(default=math.inf, ge=0.0)
