@@ -45,6 +45,7 @@ class JointLimitsConfig(StrictModel):
             ``acceleration_max``, else 300°/s².
         acceleration_min: Lower acceleration limits [rad/s²]; default ``-acceleration_max``.
         recovery_rate: ``ω`` [1/s] of the return past a limit (see `shape_box`).
+        braking_fraction: ``κ ∈ (0, 1]`` of the velocity shaping (see `shape_box`).
     """
 
     kind: Literal["joint_limits"]
@@ -57,6 +58,7 @@ class JointLimitsConfig(StrictModel):
     acceleration_max: AngleList | None = None
     acceleration_min: AngleList | None = None
     recovery_rate: float = Field(default=DEFAULT_RECOVERY_RATE, gt=0.0, allow_inf_nan=False)
+    braking_fraction: float = Field(default=1.0, gt=0.0, le=1.0)
 
     def limits(self, model: RobotModel) -> ShapingLimits:
         """Resolve the defaults against ``model`` and validate.
@@ -93,7 +95,7 @@ class JointLimitsConfig(StrictModel):
         a_min = -a_max if self.acceleration_min is None else np.array(self.acceleration_min)
         return make_limits(
             n, c_min=q_min, c_max=q_max, v_min=v_min, v_max=v_max, a_min=a_min, a_max=a_max,
-            recovery_rate=self.recovery_rate, where=where,
+            recovery_rate=self.recovery_rate, braking_fraction=self.braking_fraction, where=where,
         )
 
     def build(self, model: RobotModel) -> JointLimitConstraint:

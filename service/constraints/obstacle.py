@@ -18,7 +18,9 @@ critical points ``x_c,r`` (robot) and ``x_c,o`` (obstacle) and their signed dist
 - ``c̈_min = -inf`` (the thesis: the robot may always move away).
 
 **Inactive rows.** A pair without a critical point (``None``: out of the source's range) and a pair
-farther than ``activation`` from the safe distance give ``±inf`` (``c = -inf`` when missing).
+farther than ``activation`` from the safe distance give ``±inf`` (``c = -inf`` when missing). The
+approach speed is only limited inside the activation distance: the default (1.5 times the
+braking distance from ``v_max``) lets an approach at up to ``v_max`` stop in time.
 
 **Stale data.** A critical point older than the snapshot (``age = t - timestamp > 0``) is made
 conservative: the distance is reduced by ``(‖ẋ_c,o‖ + ‖ṗ_r‖) · age``, the farthest the pair can
@@ -65,6 +67,7 @@ class ObstacleConfig(StrictModel):
         recovery_rate: ``ω`` [1/s] of the return when closer than ``d_s`` (see `shape_box`).
         activation: Rows farther than this from ``d_s`` are inactive [m]; default
             ``max(0.1, 1.5 v_max² / (2 |a_min|))`` (``inf`` if ``v_max`` is).
+        braking_fraction: ``κ ∈ (0, 1]`` of the velocity shaping (see `shape_box`).
         source: Where the critical points come from (``analytic``: in-process spheres/boxes).
         geometry: Bodies, obstacles and pairs of the analytic source.
     """
@@ -77,6 +80,7 @@ class ObstacleConfig(StrictModel):
     approach_acceleration_max: float = Field(default=math.inf, gt=0.0)
     recovery_rate: float = Field(default=DEFAULT_RECOVERY_RATE, gt=0.0, allow_inf_nan=False)
     activation: float | None = Field(default=None, ge=0.0)
+    braking_fraction: float = Field(default=1.0, gt=0.0, le=1.0)
     source: Literal["analytic"] = "analytic"
     geometry: AnalyticObstaclesConfig
 
@@ -89,7 +93,7 @@ class ObstacleConfig(StrictModel):
         return make_limits(
             rows, c_max=-self.safe_distance, v_max=self.approach_velocity_max, a_min=-self.braking,
             a_max=self.approach_acceleration_max, recovery_rate=self.recovery_rate, activation=act,
-            where=f"constraint {self.name!r}: ",
+            braking_fraction=self.braking_fraction, where=f"constraint {self.name!r}: ",
         )
 
     def build(self, model: RobotModel) -> ObstacleConstraint:

@@ -22,7 +22,11 @@ Two rules make the row well defined:
    bound (default: the larger of half the admissible range and, for a finite ``v_max``, 1.5 times
    the braking distance ``v_max² / (2 b)``, ``b`` the smaller acceleration limit). With
    ``θ_max`` alone the row is therefore inactive (``±inf``) around ``θ = 0``, where the
-   coordinate is ill-conditioned, and no solver sees it.
+   coordinate is ill-conditioned, and no solver sees it. The price: the inactive zone limits
+   nothing, so the bound holds if ``θ̇ ≤ √(2 b · activation)`` when the axis enters the active
+   zone (the default covers ``θ̇ ≤ v_max``); an axis swept through the cone centre faster than
+   that can overshoot ``θ_max``. Limit the speed elsewhere (joint limits) or raise
+   ``activation``.
 2. *Stable direction.* Where ``‖a × u‖ < 1e-6`` (needed when a ``θ_min`` bound, ``θ = π`` or a large
    activation makes such a point matter), the last well-defined ``e`` (made perpendicular to
    ``u``) is kept, else a fixed perpendicular of ``a``; the ``ė`` term is dropped. A rotation

@@ -34,11 +34,15 @@ given for the upper side; the lower side is its mirror image (``c → -c``, ``c_
 4. ``a_max``.
 
 **Which deceleration brakes which side.** Stopping before the *upper* limit needs a negative
-acceleration, so ``b = |a_min|`` there, and stopping before the *lower* limit needs a positive
-one, ``b = a_max``. Eq. 4.8 prints ``a_max`` for the upper side; eq. 4.9 prints ``a_max`` for the
-lower side, which is right (a note in DESIGN.md asks for ``|a_min|`` there; that would be the
+acceleration, so ``b = κ |a_min|`` there, and stopping before the *lower* limit needs a positive
+one, ``b = κ a_max``. Eq. 4.8 prints ``a_max`` for the upper side; eq. 4.9 prints ``a_max`` for
+the lower side, which is right (a note in DESIGN.md asks for ``|a_min|`` there; that would be the
 deceleration of the wrong direction and lets the coordinate overshoot when ``|a_min| > a_max``,
-see the tests). For symmetric limits all forms agree.
+see the tests). For symmetric limits all forms agree. The braking fraction ``κ ∈ (0, 1]``
+(default 1, as in the thesis) plans the braking with part of the deceleration so that the rest
+can absorb tracking errors: with ``κ = 1`` a coordinate braking on the curve has no margin left,
+and a nonlinear ``c(q)`` (the realised ``c̈`` differs from the commanded one by ~0.05 % within a
+period) crossed a wall by 0.09 mm in ``test_constraint_closed_loop.py`` (1e-10 m with 0.9).
 
 **Past the limit** (``e = c - c_max > 0``, e.g. a human pushed the coordinate through it, or a
 tracking error). Eq. 3.16-3.17 fall back to ``v_max``, which leaves term 1,
@@ -109,6 +113,9 @@ class ShapingLimits(NamedTuple):
         recovery_rate: ``ω`` [1/s] of the return law past a limit, ``> 0`` and finite.
         activation: Distance to a position limit [m or rad] beyond which that side is inactive
             (``+inf``: always active), ``≥ 0``.
+        braking_fraction: ``κ ∈ (0, 1]``: the velocity shaping plans to brake with ``κ`` times
+            the available deceleration, keeping ``(1 - κ)`` of it to correct tracking errors
+            (1: the thesis).
     """
 
     c_min: FloatArray
@@ -119,6 +126,7 @@ class ShapingLimits(NamedTuple):
     a_max: FloatArray
     recovery_rate: FloatArray
     activation: FloatArray
+    braking_fraction: FloatArray
 
     @property
     def dim(self) -> int:
@@ -149,6 +157,7 @@ def make_limits(
     a_max: Scalar = math.inf,
     recovery_rate: Scalar = DEFAULT_RECOVERY_RATE,
     activation: Scalar = math.inf,
+    braking_fraction: Scalar = 1.0,
     where: str = "",
 ) -> ShapingLimits:
     """Build and validate `ShapingLimits` for ``m`` rows (scalars are broadcast).
@@ -163,6 +172,7 @@ def make_limits(
         a_max: Upper acceleration limits, ``> 0``.
         recovery_rate: ``ω`` [1/s], finite and ``> 0``.
         activation: Activation distances, ``≥ 0`` (``inf``: always active).
+        braking_fraction: ``κ ∈ (0, 1]`` of the velocity shaping.
         where: Prefix of error messages (e.g. the constraint name).
 
     Returns:
@@ -176,6 +186,7 @@ def make_limits(
         _row("c_min", c_min, m), _row("c_max", c_max, m), _row("v_min", v_min, m),
         _row("v_max", v_max, m), _row("a_min", a_min, m), _row("a_max", a_max, m),
         _row("recovery_rate", recovery_rate, m), _row("activation", activation, m),
+        _row("braking_fraction", braking_fraction, m),
     )
     for key, arr in zip(lim._fields, lim, strict=True):
         if np.isnan(arr).any():
@@ -188,6 +199,7 @@ def make_limits(
         ("a_max > 0", lim.a_max > 0.0),
         ("0 < recovery_rate < inf", (lim.recovery_rate > 0.0) & np.isfinite(lim.recovery_rate)),
         ("activation >= 0", lim.activation >= 0.0),
+        ("0 < braking_fraction <= 1", (lim.braking_fraction > 0.0) & (lim.braking_fraction <= 1.0)),
         ("c_min < inf", lim.c_min < math.inf),
         ("c_max > -inf", lim.c_max > -math.inf),
     )
@@ -223,6 +235,7 @@ class ShapingWork:
         )
         self.half_omega, self.minus_two_omega, self.act = (np.zeros(n) for _ in range(3))
         self.no_limit = np.zeros(n, dtype=bool)
+        self.has_limit = np.ones(n, dtype=bool)
         self.any_no_limit = False
         self.any_activation = False
 
@@ -236,10 +249,12 @@ class ShapingWork:
         up, lo = slice(0, m), slice(m, 2 * m)
         self.limit[up], self.limit[lo] = lim.c_max, -lim.c_min
         np.logical_not(np.isfinite(self.limit), out=self.no_limit)
+        np.logical_not(self.no_limit, out=self.has_limit)
         self.limit[self.no_limit] = 0.0
         self.any_no_limit = bool(self.no_limit.any())
         self.vlim[up], self.vlim[lo] = lim.v_max, -lim.v_min
-        brake = np.concatenate([-lim.a_min, lim.a_max])
+        kappa = np.concatenate([lim.braking_fraction, lim.braking_fraction])
+        brake = kappa * np.concatenate([-lim.a_min, lim.a_max])
         self.inv_brake[:] = 1.0 / brake  # inf -> 0: no velocity shaping, term 1 alone
         self.top[up], self.top[lo] = lim.a_max, -lim.a_min
         self.bottom[up], self.bottom[lo] = lim.a_min, -lim.a_max
@@ -320,14 +335,16 @@ def shape_box(
     if mask.any():
         np.copyto(y, math.inf, where=mask)
     np.minimum(x, y, out=out)
+    if w.any_no_limit:
+        np.copyto(out, math.inf, where=w.no_limit)  # no position limit: no position terms
     # Term 2 (eq. 4.4): (v_lim - v) / δt.
     np.subtract(w.vlim, v2, out=t)
     t /= dt
     np.minimum(out, t, out=out)
-    if w.any_no_limit:
-        np.copyto(out, math.inf, where=w.no_limit)  # no position limit: no position terms
     # Past the limit (d < 0): min(-2ω (v + r(e)), (v_lim - v)/δt), r = min(ω e / 2, sqrt(a_top e)).
     np.less(d, 0.0, out=mask)
+    if w.any_no_limit:
+        np.logical_and(mask, w.has_limit, out=mask)  # the stand-in distance of no limit is not "past"
     if mask.any():
         np.negative(d, out=e)
         np.maximum(e, 0.0, out=e)
@@ -352,8 +369,8 @@ def shape_box(
     np.greater(lo, hi, out=w.conflict)
     if w.conflict.any():
         mid = x[:m]
-        np.add(lo, hi, out=mid)
-        mid *= 0.5
+        np.add(lo, hi, out=mid, where=w.conflict)  # conflicting rows have finite bounds
+        np.multiply(mid, 0.5, out=mid, where=w.conflict)
         np.copyto(lo, mid, where=w.conflict)
         np.copyto(hi, mid, where=w.conflict)
     return lo, hi
@@ -434,6 +451,8 @@ class LinearMotionLimitsConfig(StrictModel):
         recovery_rate: ``ω`` [1/s] of the return past a limit (see `shape_box`).
         activation: Distance to a limit [m] beyond which that side is inactive; ``.inf``:
             always active (thesis).
+        braking_fraction: ``κ ∈ (0, 1]``: part of the deceleration the velocity shaping plans
+            to brake with (1: the thesis; e.g. 0.9 leaves a margin for tracking errors).
     """
 
     velocity_max: float = Field(default=math.inf, ge=0.0)
@@ -442,6 +461,7 @@ class LinearMotionLimitsConfig(StrictModel):
     acceleration_min: float | None = Field(default=None, lt=0.0)
     recovery_rate: float = Field(default=DEFAULT_RECOVERY_RATE, gt=0.0, allow_inf_nan=False)
     activation: float = Field(default=math.inf, ge=0.0)
+    braking_fraction: float = Field(default=1.0, gt=0.0, le=1.0)
 
     @model_validator(mode="after")
     def _no_nan(self) -> LinearMotionLimitsConfig:
@@ -452,7 +472,7 @@ class LinearMotionLimitsConfig(StrictModel):
         return self
 
     def motion_kwargs(self) -> dict[str, float]:
-        """Keyword arguments of `make_limits` (velocity, acceleration, recovery, activation)."""
+        """Keyword arguments of `make_limits` (velocity, acceleration, recovery, activation, κ)."""
         return {
             "v_max": self.velocity_max,
             "v_min": -self.velocity_max if self.velocity_min is None else self.velocity_min,
@@ -460,6 +480,7 @@ class LinearMotionLimitsConfig(StrictModel):
             "a_min": -self.acceleration_max if self.acceleration_min is None else self.acceleration_min,
             "recovery_rate": self.recovery_rate,
             "activation": self.activation,
+            "braking_fraction": self.braking_fraction,
         }
 
 

@@ -133,6 +133,20 @@ def test_no_limits_on_a_side_stays_infinite() -> None:
     assert math.isfinite(lo[0]) and math.isfinite(hi[1])
 
 
+@pytest.mark.parametrize("c", [-3.0, 0.0, 0.4, 5.0])
+def test_a_side_without_position_limit_keeps_its_velocity_and_acceleration_limits(c: float) -> None:
+    # the elbow of Table 4.1: no lower position limit, v_min = -0.06 m/s, a = ±0.2 m/s²
+    lim = make_limits(1, c_max=math.inf, c_min=-math.inf, v_min=-0.06, v_max=0.2, a_min=-0.2, a_max=0.2)
+    for v in (-0.1, -0.06, -0.0599, 0.0, 0.1999, 0.3):
+        lo, hi = box(c, v, lim)
+        assert hi[0] == pytest.approx(min(max((0.2 - v) / DT, -0.2), 0.2))
+        assert lo[0] == pytest.approx(max(min((-0.06 - v) / DT, 0.2), -0.2))
+    # one finite side, the other only velocity-limited, at coordinates of either sign
+    lim = make_limits(1, c_max=0.5, v_min=-0.06, v_max=0.2, a_min=-0.2, a_max=0.2)
+    lo, hi = box(min(c, 0.4), 0.0, lim)
+    assert lo[0] == -0.2 and hi[0] == 0.2
+
+
 def test_activation_distance_makes_far_sides_inactive() -> None:
     lim = one(activation=0.2)
     lo, hi = box(0.0, 0.0, lim)
@@ -165,15 +179,21 @@ def test_random_states_box_is_feasible_finite_and_within_acceleration_limits() -
     a_min = -rng.uniform(0.1, 20, m)
     a_max = rng.uniform(0.1, 20, m)
     lim = make_limits(m, c_min=c_min, c_max=c_max, v_min=-rng.uniform(0, 3, m), v_max=rng.uniform(0, 3, m),
-                      a_min=a_min, a_max=a_max, recovery_rate=rng.uniform(1, 100, m))
+                      a_min=a_min, a_max=a_max, recovery_rate=rng.uniform(1, 100, m),
+                      braking_fraction=rng.uniform(0.1, 1.0, m), activation=rng.uniform(0, 5, m))
     c = rng.uniform(c_min - 1, c_max + 1)  # inside, and past both sides
     dc = rng.uniform(-10, 10, m)
     for dt in (1e-3, 5e-3):
         lo, hi = shape_box(c, dc, lim, dt)
-        assert np.isfinite(lo).all() and np.isfinite(hi).all()
+        assert not (np.isnan(lo).any() or np.isnan(hi).any())
         assert (lo <= hi).all()
-        assert (lo >= a_min).all() and (hi <= a_max).all()
-        assert (hi >= a_min).all() and (lo <= a_max).all()
+        act = lim.activation
+        np.testing.assert_array_equal(np.isinf(hi), c_max - c > act)  # inactive exactly when far
+        np.testing.assert_array_equal(np.isinf(lo), c - c_min > act)
+        fl, fh = np.isfinite(lo), np.isfinite(hi)
+        assert (lo[fl] >= a_min[fl]).all() and (lo[fl] <= a_max[fl]).all()
+        assert (hi[fh] >= a_min[fh]).all() and (hi[fh] <= a_max[fh]).all()
+        assert fl.mean() > 0.3 and fh.mean() > 0.3
 
 
 def test_buffers_are_reused_and_inputs_untouched() -> None:
@@ -246,7 +266,9 @@ def test_simulation_from_viable_states_never_leaves_the_limits(dt: float) -> Non
     a_max = rng.uniform(0.2, 10.0, m)
     v_max = rng.uniform(0.05, 3.0, m)
     v_min = -rng.uniform(0.05, 3.0, m)
-    lim = make_limits(m, c_min=c_min, c_max=c_max, v_min=v_min, v_max=v_max, a_min=a_min, a_max=a_max)
+    kappa = np.where(rng.random(m) < 0.5, 1.0, rng.uniform(0.5, 1.0, m))  # braking fractions
+    lim = make_limits(m, c_min=c_min, c_max=c_max, v_min=v_min, v_max=v_max, a_min=a_min, a_max=a_max,
+                      braking_fraction=kappa)
     c = rng.uniform(c_min, c_max)
     v_hi = np.minimum(v_max, np.sqrt(2 * -a_min * (c_max - c)))
     v_lo = np.maximum(v_min, -np.sqrt(2 * a_max * (c - c_min)))
