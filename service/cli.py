@@ -77,6 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", type=Path, default=Path("out/demo"))
     demo.add_argument("--quiet", action="store_true")
     demo.set_defaults(func=_cmd_demo)
+
+    from service.launcher import add_cell_commands
+
+    add_cell_commands(sub)
     return p
 
 

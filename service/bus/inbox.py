@@ -43,6 +43,7 @@ class Inbox:
         self._token = os.urandom(16)
         self._cv = threading.Condition(threading.Lock())
         self._deadline = math.inf
+        self._target = math.inf  # what the waker sleeps towards
         self._closed = False
         self.wakes = 0
         self._thread = threading.Thread(target=self._run, name=f"inbox:{key}", daemon=True)
@@ -71,7 +72,8 @@ class Inbox:
             return s
         with self._cv:
             self._deadline = deadline
-            self._cv.notify()
+            if deadline < self._target:
+                self._cv.notify()  # else the waker wakes earlier anyway and re-reads it
         try:
             while True:
                 s = self._sub.recv()
@@ -100,10 +102,12 @@ class Inbox:
         with self._cv:
             while not self._closed:
                 if math.isinf(self._deadline):
+                    self._target = math.inf
                     self._cv.wait()
                     continue
                 remaining = self._deadline - time.perf_counter()
                 if remaining > 0:
+                    self._target = self._deadline
                     self._cv.wait(remaining)
                     continue
                 self._deadline = math.inf

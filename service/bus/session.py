@@ -99,3 +99,11 @@ def undeclare(*entities: object) -> None:
             ent.undeclare()  # type: ignore[attr-defined]
         except zenoh.ZError:
             pass
+
+
+def close_session(session: zenoh.Session) -> None:
+    """Close a session (its tokens disappear at once for the peers)."""
+    try:
+        session.close()  # type: ignore[no-untyped-call]
+    except zenoh.ZError:
+        pass

@@ -1,10 +1,12 @@
-"""What every cell process shares: stop on SIGTERM/SIGINT, CPU pinning, logging."""
+"""What every cell process shares: stop on SIGTERM/SIGINT, CPU pinning, timer slack, logging."""
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import os
 import signal
+import time
 from types import FrameType
 
 from service.errors import ConfigError
@@ -57,3 +59,25 @@ def setup_logging(verbose: bool = False) -> None:
     """Log lines with time, level and process name to stderr."""
     logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s[%(process)d]: %(message)s")
+
+
+def set_timer_slack(ns: int = 1000) -> bool:
+    """Make sleeps of this thread (and threads it creates later) wake within ``ns`` [ns] (Linux).
+
+    The default slack of 50 µs shows up in every ``time.sleep`` of a 1 ms loop. Returns False
+    where the call is not available.
+    """
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return int(libc.prctl(29, int(ns), 0, 0, 0)) == 0  # PR_SET_TIMERSLACK
+    except (OSError, AttributeError):
+        return False
+
+
+def sleep_until(deadline: float, *, spin: float = 1e-4) -> None:
+    """Sleep until ``time.perf_counter() >= deadline``: sleep, then spin the last ``spin`` [s]."""
+    remaining = deadline - time.perf_counter()
+    if remaining > spin:
+        time.sleep(remaining - spin)
+    while time.perf_counter() < deadline:
+        pass

@@ -1,0 +1,303 @@
+"""Cell configuration: the robots of a cell, their processes' endpoints, timing and monitoring.
+
+One YAML file describes a whole cell; `phri up` starts every process from it, and each process
+reads the same file and picks its own part. Each robot runs one driver and one controller from
+its scenario file (robot description, simulation, controller stack, initial state, seed).
+
+Endpoints: every process lists what it ``listen``s on. Who connects to whom follows from the
+roles (the controller connects to its driver, the monitor and ``phri status`` connect to
+everything), unless a process gives ``connect`` explicitly. Spreading a cell over several
+hosts needs only other endpoints, e.g. the driver listening on ``tcp/192.168.10.2:7447``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+from pydantic import Field, ValidationInfo, field_validator, model_validator
+
+from service.bus.keys import NAME, RobotKeys
+from service.bus.session import BusConfig
+from service.config.base import StrictModel, load_yaml_model
+from service.errors import ConfigError
+
+if TYPE_CHECKING:
+    from service.config.robot import RobotConfig
+    from service.config.scenario import ScenarioConfig
+
+Mode = Literal["realtime", "lockstep"]
+
+
+class ProcessConfig(StrictModel):
+    """Where one process sits on the bus and on the machine.
+
+    Attributes:
+        listen: Endpoints it listens on (``tcp/127.0.0.1:7447``); empty: none.
+        connect: Endpoints it connects to; None: derived from the roles.
+        cpu: CPUs to pin the process to (``os.sched_setaffinity``); None: not pinned.
+    """
+
+    listen: list[str] = Field(default_factory=list)
+    connect: list[str] | None = None
+    cpu: list[int] | None = None
+
+    @field_validator("cpu")
+    @classmethod
+    def _cpus(cls, value: list[int] | None) -> list[int] | None:
+        if value is not None and (not value or any(c < 0 for c in value)):
+            raise ValueError(f"expected a non-empty list of CPU numbers >= 0, got {value}")
+        return value
+
+
+class TimingConfig(StrictModel):
+    """Timing of the FRI exchange on the bus.
+
+    Attributes:
+        mode: ``realtime`` (the driver paces the send period against the wall clock) or
+            ``lockstep`` (the driver steps when the command for the current counter arrived).
+        reply_window: Realtime: fraction of the period after the state's publication the driver
+            waits for the command before it counts the cycle as missed.
+        lockstep_timeout: Lockstep: longest wait for one command [s] before the cycle counts as
+            missed (a stalled or gone controller is detected earlier by its heartbeat).
+        stale_timeout: Controller: a gap in the state stream longer than this [s] makes it stop
+            commanding and report it; it resumes with a fresh velocity estimate.
+        heartbeat_period: Heartbeat period of every process [s].
+        heartbeat_timeout: Heartbeat age beyond which a peer counts as stalled [s].
+        late_reply: Controller: a reply taking longer than this fraction of the period from the
+            state's arrival counts as a late cycle.
+    """
+
+    mode: Mode = "realtime"
+    reply_window: float = Field(default=0.8, gt=0, le=1)
+    lockstep_timeout: float = Field(default=2.0, gt=0)
+    stale_timeout: float = Field(default=0.02, gt=0)
+    heartbeat_period: float = Field(default=0.02, gt=0)
+    heartbeat_timeout: float = Field(default=0.25, gt=0)
+    late_reply: float = Field(default=0.5, gt=0, le=1)
+
+    @model_validator(mode="after")
+    def _heartbeat(self) -> TimingConfig:
+        if self.heartbeat_timeout < 3 * self.heartbeat_period:
+            raise ValueError(
+                f"heartbeat_timeout ({self.heartbeat_timeout} s) must be >= 3 heartbeat periods "
+                f"({3 * self.heartbeat_period} s)"
+            )
+        return self
+
+
+class RobotEntry(StrictModel):
+    """One robot of the cell.
+
+    Attributes:
+        name: Robot name (key chunk: letters, digits, ``_``, ``-``).
+        id: Robot id in every message header (default: position in the list, from 1).
+        scenario: Scenario YAML (robot, sim, controller, initial state, seed), relative to the
+            cell file.
+        driver: The driver process.
+        controller: The controller process.
+        diag_every: The controller publishes diagnostics every N-th cycle.
+        truth_every: The driver publishes ground truth every N-th cycle (0: never).
+        auto_command: The driver starts the TORQUE overlay when the session is
+            MONITORING_READY (and acknowledges a finished safety stop first).
+    """
+
+    name: str = Field(pattern=NAME.pattern)
+    id: int | None = Field(default=None, ge=1, le=0xFFFFFFFF)
+    scenario: Path
+    driver: ProcessConfig
+    controller: ProcessConfig
+    diag_every: int = Field(default=10, ge=1)
+    truth_every: int = Field(default=10, ge=0)
+    auto_command: bool = True
+
+    @field_validator("scenario", mode="before")
+    @classmethod
+    def _resolve(cls, value: Any, info: ValidationInfo) -> Any:
+        if isinstance(value, str | Path):
+            path = Path(value)
+            base = (info.context or {}).get("base_dir")
+            if not path.is_absolute() and base is not None:
+                path = Path(base) / path
+            if not path.is_file():
+                raise ValueError(f"scenario file not found: {path}")
+            return path
+        return value
+
+
+class MonitorConfig(StrictModel):
+    """The Rerun monitor process.
+
+    Attributes:
+        enabled: ``phri up`` starts it.
+        process: Its bus endpoints and CPUs.
+        output: ``auto`` (spawn a viewer when a display exists, else write ``rrd``),
+            ``rrd``, ``spawn`` or ``connect``.
+        rrd: Recording file for ``rrd`` output (relative to the working directory).
+        url: Viewer address for ``connect`` (e.g. ``rerun+http://127.0.0.1:9876/proxy``).
+        rate_hz: Rows per second logged per time series (decimation of the incoming streams).
+        batch_s: Seconds of data per ``send_columns`` batch.
+        flush_s: Flush period of the recording [s] (what survives a hard kill).
+    """
+
+    enabled: bool = True
+    process: ProcessConfig = Field(default_factory=ProcessConfig)
+    output: Literal["auto", "rrd", "spawn", "connect"] = "auto"
+    rrd: Path = Path("out/cell.rrd")
+    url: str = "rerun+http://127.0.0.1:9876/proxy"
+    rate_hz: float = Field(default=100.0, gt=0, le=1000)
+    batch_s: float = Field(default=0.5, gt=0)
+    flush_s: float = Field(default=1.0, gt=0)
+
+
+class CellConfig(StrictModel):
+    """A cell.
+
+    Attributes:
+        name: Cell name, the first chunk of every key.
+        timing: Timing mode and deadlines.
+        bus: Zenoh settings shared by every process (endpoints come from the processes).
+        robots: The robots.
+        monitor: The monitor.
+        duration: Run this long [s] after the first commanding cycle, then stop (None: until
+            stopped).
+        log_dir: Folder for the children's log files under ``phri up`` (None: inherit stderr).
+    """
+
+    name: str = Field(default="cell", pattern=NAME.pattern)
+    timing: TimingConfig = Field(default_factory=TimingConfig)
+    bus: BusConfig = Field(default_factory=BusConfig)
+    robots: list[RobotEntry] = Field(min_length=1)
+    monitor: MonitorConfig = Field(default_factory=MonitorConfig)
+    duration: float | None = Field(default=None, gt=0)
+    log_dir: Path | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self) -> CellConfig:
+        names = [r.name for r in self.robots]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"robots: duplicate robot names {dup}")
+        ids = [self.robot_id(r) for r in self.robots]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"robots: duplicate robot ids {ids}")
+        if self.bus.listen or self.bus.connect:
+            raise ValueError("bus: give endpoints per process (driver/controller/monitor .listen), not here")
+        seen: dict[str, str] = {}
+        for who, proc in self.processes():
+            for ep in proc.listen:
+                if ep in seen:
+                    raise ValueError(f"{who}.listen: endpoint {ep} already used by {seen[ep]}")
+                seen[ep] = who
+        for r in self.robots:
+            if not r.driver.listen and r.controller.connect is None:
+                raise ValueError(f"robots.{r.name}.driver.listen: needed (the controller connects to it)")
+        return self
+
+    def processes(self) -> list[tuple[str, ProcessConfig]]:
+        """``(dotted name, process)`` of every process."""
+        out: list[tuple[str, ProcessConfig]] = []
+        for r in self.robots:
+            out += [(f"robots.{r.name}.driver", r.driver), (f"robots.{r.name}.controller", r.controller)]
+        out.append(("monitor.process", self.monitor.process))
+        return out
+
+    def robot(self, name: str | None) -> RobotEntry:
+        """The robot called ``name`` (None: the only one).
+
+        Raises:
+            ConfigError: No such robot, or None with several robots.
+        """
+        if name is None:
+            if len(self.robots) != 1:
+                raise ConfigError(f"cell {self.name!r} has {len(self.robots)} robots: name one of "
+                                  f"{[r.name for r in self.robots]}")
+            return self.robots[0]
+        for r in self.robots:
+            if r.name == name:
+                return r
+        raise ConfigError(f"cell {self.name!r}: no robot {name!r} (robots: {[r.name for r in self.robots]})")
+
+    def robot_id(self, robot: RobotEntry) -> int:
+        """The robot's id (configured, or its position from 1)."""
+        return robot.id if robot.id is not None else self.robots.index(robot) + 1
+
+    def keys(self, robot: RobotEntry) -> RobotKeys:
+        """Key expressions of ``robot``."""
+        return RobotKeys(self.name, robot.name)
+
+    def _bus(self, proc: ProcessConfig, derived: list[str]) -> BusConfig:
+        connect = proc.connect if proc.connect is not None else derived
+        return self.bus.model_copy(update={"listen": list(proc.listen), "connect": list(connect)})
+
+    def driver_bus(self, robot: RobotEntry) -> BusConfig:
+        """Bus settings of ``robot``'s driver (connects to nothing by default)."""
+        return self._bus(robot.driver, [])
+
+    def controller_bus(self, robot: RobotEntry) -> BusConfig:
+        """Bus settings of ``robot``'s controller (connects to its driver by default)."""
+        return self._bus(robot.controller, list(robot.driver.listen))
+
+    def every_listen(self, *, skip_monitor: bool = False) -> list[str]:
+        """Every listen endpoint of the cell's processes."""
+        eps: list[str] = []
+        for who, proc in self.processes():
+            if skip_monitor and who == "monitor.process":
+                continue
+            eps += proc.listen
+        return eps
+
+    def monitor_bus(self) -> BusConfig:
+        """Bus settings of the monitor (connects to every robot process by default)."""
+        return self._bus(self.monitor.process, self.every_listen(skip_monitor=True))
+
+    def client_bus(self) -> BusConfig:
+        """Bus settings of a short-lived client such as ``phri status`` (listens on nothing)."""
+        return self.bus.model_copy(update={"listen": [], "connect": self.every_listen()})
+
+
+def load_cell(path: Path | str) -> CellConfig:
+    """Load a cell YAML (scenario files are only checked to exist; see `load_robot_setup`).
+
+    Raises:
+        ConfigError: Naming the file, the key and the reason.
+    """
+    return load_yaml_model(path, CellConfig)
+
+
+@dataclass(frozen=True, slots=True)
+class RobotSetup:
+    """One robot of a cell with its scenario loaded.
+
+    Attributes:
+        entry: The cell's entry for the robot.
+        id: Robot id of the message headers.
+        keys: Its key expressions.
+        scenario: The scenario (sim, controller, initial state, seed).
+        robot: The robot description.
+    """
+
+    entry: RobotEntry
+    id: int
+    keys: RobotKeys
+    scenario: ScenarioConfig
+    robot: RobotConfig
+
+    @property
+    def dt(self) -> float:
+        """Send (control) period [s]."""
+        return float(self.scenario.sim.control_period)
+
+
+def load_robot_setup(cell: CellConfig, name: str | None) -> RobotSetup:
+    """Load the scenario and robot description of robot ``name`` (None: the only robot).
+
+    Raises:
+        ConfigError: As `load_scenario`, or an unknown robot.
+    """
+    from service.config.scenario import load_scenario  # heavy: the solver/task/constraint registry
+
+    entry = cell.robot(name)
+    scenario, robot = load_scenario(entry.scenario)
+    return RobotSetup(entry, cell.robot_id(entry), cell.keys(entry), scenario, robot)

@@ -1,0 +1,1 @@
+"""The Rerun monitor process of a cell."""

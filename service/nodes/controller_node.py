@@ -1,0 +1,345 @@
+"""The controller process: the control core (`Controller`) on the bus.
+
+It waits for monitoring messages on ``<cell>/<robot>/fri/state``, answers each with
+``Controller.step`` on ``.../fri/command`` (reflecting the sequence counter), and publishes
+compact diagnostics every ``diag_every`` cycles on ``.../control/diag`` (`service.nodes.diag`).
+
+Stream handling:
+
+- Only the newest queued state is answered. A gap in the counter (skipped states) re-anchors the
+  velocity estimate on the new position.
+- A repeated counter (lockstep re-send) is answered with the same command again, never
+  recomputed (the run stays deterministic).
+- No state for ``stale_timeout``: the controller stops commanding (there is nothing valid to
+  answer) and reports it (log, event, status, a STALE diagnostics message); it resumes when
+  states return.
+- A counter that goes backwards is a new robot session (the driver restarted): the control
+  stack is rebuilt from the config, so tasks, time and filters start afresh.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from typing import Any
+
+import numpy as np
+
+from drivers.fri.protocol import (
+    ClientCommandMode,
+    CommandMessage,
+    ConnectionQuality,
+    ControlMode,
+    DriveState,
+    MonitoringMessage,
+    OperationMode,
+    SafetyState,
+    SessionState,
+)
+from drivers.fri.wire import DecodeError, DecodeStats, decode_monitoring, encode_command, encode_monitoring
+from service.bus.heartbeat import PeerState, PeerWatch
+from service.bus.inbox import Inbox
+from service.bus.presence import Presence
+from service.bus.session import close_session, open_session, undeclare
+from service.config.cell import CellConfig, Mode, RobotSetup
+from service.control.build import build_controller
+from service.control.controller import Controller
+from service.nodes.diag import DiagEncoder, DiagFlags
+from service.nodes.process import StopFlag, pin_cpus, set_timer_slack
+from service.nodes.stats import TimingLog
+
+log = logging.getLogger(__name__)
+
+_HOUSEKEEPING = 0.005
+
+
+class ControllerNode:
+    """The controller process of one robot.
+
+    Args:
+        cell: The cell.
+        setup: The robot, with its scenario loaded.
+        mode: Timing mode (default: the cell's). In lockstep the velocity estimate starts from
+            the scenario's initial state (as the in-process runner), in realtime from the first
+            message.
+    """
+
+    def __init__(self, cell: CellConfig, setup: RobotSetup, *, mode: Mode | None = None) -> None:
+        self.cell = cell
+        self.setup = setup
+        self.mode: Mode = mode or cell.timing.mode
+        self.dt = setup.dt
+        self.stats = DecodeStats()
+        self.compute = TimingLog()
+        self.reply = TimingLog()
+        self.ctrl = self._build()
+        n = self.ctrl.model.nv
+        self._diag = DiagEncoder(setup.id, n, len(self.ctrl.tasks), self.ctrl.solver.n_rows)
+        self._zero_ext = np.zeros(n)
+        self._use_ext = setup.scenario.controller.use_external_torque
+        self._late_us = cell.timing.late_reply * self.dt * 1e6
+        self.cycles = 0
+        self.late = 0
+        self.skipped = 0
+        self.duplicates = 0
+        self.stale_events = 0
+        self.reconnects = 0
+        self.stale = False
+        self.last_seq: int | None = None
+        self.last_at = -math.inf
+        self._last_cmd: bytes | None = None
+        self._last_msg: MonitoringMessage | None = None
+        self._compute_max = 0.0
+        self._reply_max = 0.0
+        self._driver = PeerState.UNKNOWN
+        self.errors: list[str] = []
+
+    def _build(self) -> Controller:
+        scen = self.setup.scenario
+        ctrl = build_controller(scen.controller, self.setup.robot, self.dt)
+        if self.mode == "lockstep":
+            q0 = np.array(scen.initial.q, dtype=float)
+            dq0 = None if scen.initial.dq is None else np.array(scen.initial.dq, dtype=float)
+            ctrl.velocity.reset(q0, dq0)
+        return ctrl
+
+    def warm_up(self, cycles: int = 30) -> None:
+        """Run a throw-away copy of the stack on synthetic states at the initial posture.
+
+        First calls into numpy, pinocchio and the solvers cost several times a normal cycle;
+        paying them before the first real state keeps the first commanding cycles on time. The
+        real controller is not touched.
+        """
+        scen = self.setup.scenario
+        ctrl = build_controller(scen.controller, self.setup.robot, self.dt)
+        n = ctrl.model.nv
+        q = np.array(scen.initial.q, dtype=float)
+        z = np.zeros(n)
+        for k in range(cycles):
+            msg = MonitoringMessage(
+                seq=k, time_sec=0, time_nsec=round(k * self.dt * 1e9), sample_time=self.dt,
+                session_state=SessionState.COMMANDING_ACTIVE, quality=ConnectionQuality.EXCELLENT,
+                safety_state=SafetyState.NORMAL, drive_state=DriveState.ACTIVE,
+                operation_mode=OperationMode.AUT,
+                control_mode=ControlMode.JOINT_IMPEDANCE, command_mode=ClientCommandMode.TORQUE,
+                tracking_performance=1.0, measured_position=q, measured_torque=z, commanded_position=q,
+                commanded_torque=z, external_torque=z, ipo_position=q,
+            )
+            encode_command(ctrl.step(decode_monitoring(encode_monitoring(msg, self.setup.id))), self.setup.id)
+
+    # ------------------------------------------------------------------ status
+
+    def active_constraints(self) -> dict[str, int]:
+        """Active rows per constraint in the last solved cycle."""
+        res = self.ctrl.result
+        if res is None:
+            return {}
+        out: dict[str, int] = {}
+        i = 0
+        for con in self.ctrl.constraints:
+            out[con.name] = int(np.count_nonzero(res.diag.active[i:i + con.dim]))
+            i += con.dim
+        return out
+
+    def status(self) -> dict[str, Any]:
+        """The status answered on ``<cell>/<robot>/controller/status``."""
+        age = time.perf_counter() - self.last_at
+        st = self.ctrl.status
+        return {
+            "role": "controller",
+            "robot": self.setup.entry.name,
+            "pid": os.getpid(),
+            "mode": self.mode,
+            "solver": self.setup.scenario.controller.solver.kind,
+            "commanding": self.ctrl.commanding and not self.stale,
+            "state": "none" if self.last_seq is None else ("stale" if self.stale else "fresh"),
+            "state_age_ms": age * 1e3,
+            "session_state": None if self._last_msg is None else self._last_msg.session_state.name,
+            "quality": None if self._last_msg is None else self._last_msg.quality.name,
+            "last_seq": self.last_seq,
+            "cycles": self.cycles,
+            "commanding_cycles": st.cycles,
+            "late": self.late,
+            "late_fraction": self.late / self.cycles if self.cycles else 0.0,
+            "skipped": self.skipped,
+            "duplicates": self.duplicates,
+            "stale_events": self.stale_events,
+            "reconnects": self.reconnects,
+            "compute_us": self.compute.summary(),
+            "reply_us": self.reply.summary(),
+            "solver_failures": st.solver_failures,
+            "clamped": st.clamped,
+            "active_constraints": self.active_constraints(),
+            "decode": {"accepted": self.stats.accepted, "rejected": dict(self.stats.rejected)},
+            "driver": self._driver.name,
+            "events": [f"{e.t:.3f} {e.kind}: {e.detail}" for e in st.events[-10:]],
+            "errors": self.errors[-10:],
+        }
+
+    # ------------------------------------------------------------------ run
+
+    def run(self, stop: StopFlag) -> int:
+        """Run until stopped; returns the exit code (0 ok)."""
+        set_timer_slack()
+        pin_cpus(self.setup.entry.controller.cpu)
+        self.warm_up()
+        keys = self.setup.keys
+        timing = self.cell.timing
+        bus = self.cell.controller_bus(self.setup.entry)
+        session = open_session(bus)
+        inbox = Inbox(session, keys.state, capacity=8, keep_newest=True)
+        cmd_pub = session.declare_publisher(keys.command, express=True)
+        diag_pub = session.declare_publisher(keys.diag)
+        presence = Presence(session, keys.process("controller"), self.status, robot_id=self.setup.id,
+                            heartbeat_period=timing.heartbeat_period)
+        watch = PeerWatch(session, keys.process("driver"), timeout=timing.heartbeat_timeout)
+        log.info("controller %s up: %s mode, solver %s, %d tasks, %d constraint rows, connecting to %s",
+                 self.setup.entry.name, self.mode, self.setup.scenario.controller.solver.kind,
+                 len(self.ctrl.tasks), self.ctrl.solver.n_rows, bus.connect)
+        try:
+            self._loop(stop, inbox, cmd_pub, diag_pub, presence, watch)
+        finally:
+            presence.tick()
+            watch.close()
+            presence.close()
+            inbox.close()
+            undeclare(cmd_pub, diag_pub)
+            close_session(session)
+            log.info("controller %s stopped (%s) after %d cycles", self.setup.entry.name, stop.name or "done",
+                     self.cycles)
+        return 0
+
+    def _loop(self, stop: StopFlag, inbox: Inbox, cmd_pub: Any, diag_pub: Any, presence: Presence,
+              watch: PeerWatch) -> None:
+        timing = self.cell.timing
+        rid = self.setup.id
+        n = self.ctrl.model.nv
+        diag_every = self.setup.entry.diag_every
+        next_house = 0.0
+        while not stop:
+            sample, _older = inbox.recv_newest(time.perf_counter() + _HOUSEKEEPING)
+            t_arr = time.perf_counter()
+            if t_arr >= next_house:
+                next_house = t_arr + _HOUSEKEEPING
+                presence.tick(t_arr)
+                self._driver = watch.update(t_arr)
+            if sample is None:
+                silent = t_arr - self.last_at > timing.stale_timeout
+                if silent and not self.stale and self.last_seq is not None:
+                    self._go_stale(t_arr, diag_pub)
+                continue
+            try:
+                msg = decode_monitoring(sample.payload.to_bytes(), n=n, robot_id=rid)
+            except DecodeError as err:
+                self.stats.reject(err)
+                if sum(self.stats.rejected.values()) <= 10:
+                    log.warning("state rejected: %s", err)
+                continue
+            self.stats.accepted += 1
+            if msg.seq == self.last_seq and self._last_cmd is not None:
+                self.duplicates += 1
+                cmd_pub.put(self._last_cmd)
+                continue
+            self._resync(msg)
+            if not self._use_ext:
+                msg.external_torque = self._zero_ext
+            cmd = self.ctrl.step(msg)
+            payload = encode_command(cmd, rid, stamp_ns=time.monotonic_ns())
+            cmd_pub.put(payload)
+            reply_us = (time.perf_counter() - t_arr) * 1e6
+            self._last_cmd = payload
+            self._last_msg = msg
+            self.last_seq = msg.seq
+            self.last_at = t_arr
+            self.cycles += 1
+            self.reply.add(reply_us)
+            self._reply_max = max(self._reply_max, reply_us)
+            if self.ctrl.commanding:
+                cu = self.ctrl.status.compute_us
+                self.compute.add(cu)
+                self._compute_max = max(self._compute_max, cu)
+            if reply_us > self._late_us:
+                self.late += 1
+            if self.cycles % diag_every == 0:
+                diag_pub.put(self._encode_diag(msg, cmd, reply_us, DiagFlags(0)))
+
+    def _resync(self, msg: MonitoringMessage) -> None:
+        """Handle restarts, gaps and resumption before stepping on ``msg``.
+
+        The velocity estimate follows the sequence counter, not the wall clock: a contiguous
+        counter after a pause (a stalled driver, lockstep) continues it unchanged; a gap
+        re-anchors it on the new position (keeping the estimate for short gaps, from rest for
+        gaps longer than ``stale_timeout`` of robot time).
+        """
+        q = msg.measured_position
+        last = self.last_seq
+        if self.stale:
+            gap_ms = (time.perf_counter() - self.last_at) * 1e3
+            log.warning("state stream resumed after %.1f ms (seq %s -> %d)", gap_ms, last, msg.seq)
+            self.ctrl.event(self.ctrl.time_of(msg), "state_resumed", f"after {gap_ms:.1f} ms")
+            self.stale = False
+        if last is None:
+            if self.mode != "lockstep":
+                self.ctrl.velocity.reset(q)
+        elif msg.seq < last:
+            self.reconnects += 1
+            log.warning("state counter went back (%d -> %d): new robot session, control stack rebuilt", last,
+                        msg.seq)
+            self.ctrl = self._build()
+            self.ctrl.velocity.reset(q)
+            self.ctrl.event(0.0, "reconnect", f"robot session restarted at seq {msg.seq}")
+        elif msg.seq > last + 1:
+            gap = msg.seq - last - 1
+            self.skipped += gap
+            if gap * self.dt > self.cell.timing.stale_timeout:
+                self.ctrl.velocity.reset(q)
+            else:
+                self.ctrl.velocity.reset(q, self.ctrl.velocity.value.copy())
+
+    def _go_stale(self, now: float, diag_pub: Any) -> None:
+        self.stale = True
+        self.stale_events += 1
+        age_ms = (now - self.last_at) * 1e3
+        log.warning("no state for %.1f ms (last seq %s): not commanding", age_ms, self.last_seq)
+        msg = self._last_msg
+        t = 0.0 if msg is None else self.ctrl.time_of(msg)
+        self.ctrl.event(t, "state_stale", f"no state for {age_ms:.1f} ms; not commanding")
+        if msg is not None:
+            zero = CommandMessage(seq=msg.seq, joint_position=msg.measured_position, torque=self._zero_ext)
+            diag_pub.put(self._encode_diag(msg, zero, 0.0, DiagFlags.STALE))
+
+    def _encode_diag(self, msg: MonitoringMessage, cmd: CommandMessage, reply_us: float,
+                     flags: DiagFlags) -> bytes:
+        ctrl = self.ctrl
+        enc = self._diag
+        res = ctrl.result
+        enc.q[:] = msg.measured_position
+        enc.dq[:] = ctrl.velocity.value
+        enc.tau[:] = cmd.torque
+        enc.tau_ext[:] = msg.external_torque
+        iterations = 0
+        if res is not None:
+            enc.scaling[:] = res.diag.scaling
+            np.not_equal(res.diag.active, 0.0, out=enc.active, casting="unsafe")
+            iterations = res.diag.iterations
+            if res.diag.stopped:
+                flags |= DiagFlags.STOPPED
+        for i, task in enumerate(ctrl.tasks):
+            enc.task_error[i] = float(np.linalg.norm(task._terms.error))
+        commanding = ctrl.commanding and not (flags & DiagFlags.STALE)
+        if commanding:
+            flags |= DiagFlags.COMMANDING
+        kinetic = ctrl.model.snapshot.kinetic_energy() if commanding else 0.0
+        st = ctrl.status
+        data = enc.encode(
+            seq=msg.seq, stamp_ns=time.monotonic_ns(), session_state=int(msg.session_state),
+            quality=int(msg.quality), flags=int(flags), iterations=iterations,
+            counters=(self.cycles, self.late, st.solver_failures, st.clamped,
+                      sum(self.stats.rejected.values()), self.skipped, self.stale_events),
+            times=(ctrl.time_of(msg), st.compute_us, self._compute_max, reply_us, self._reply_max, kinetic),
+        )
+        self._compute_max = 0.0
+        self._reply_max = 0.0
+        return bytes(data)

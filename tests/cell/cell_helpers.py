@@ -1,0 +1,142 @@
+"""Helpers of the cell tests: cell files on loopback ports and child processes that always end."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+HERE = Path(__file__).resolve().parent
+DATA = HERE / "data"
+POSTURE = DATA / "posture.yaml"
+
+
+def free_port() -> int:
+    """An ephemeral TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def write_cell(folder: Path, *, scenario: Path = POSTURE, mode: str = "lockstep", monitor: bool = False,
+               timing: dict[str, Any] | None = None, robot: dict[str, Any] | None = None,
+               extra: dict[str, Any] | None = None) -> Path:
+    """Write a one-robot cell on fresh loopback ports; returns its path (see `endpoints`)."""
+    ports = [free_port() for _ in range(3)]
+    cell: dict[str, Any] = {
+        "name": "cell",
+        "timing": {"mode": mode, **(timing or {})},
+        "robots": [{
+            "name": "iiwa",
+            "scenario": str(scenario),
+            "driver": {"listen": [f"tcp/127.0.0.1:{ports[0]}"]},
+            "controller": {"listen": [f"tcp/127.0.0.1:{ports[1]}"]},
+            **(robot or {}),
+        }],
+        "monitor": {"enabled": monitor, "process": {"listen": [f"tcp/127.0.0.1:{ports[2]}"]},
+                    "output": "rrd", "rrd": str(folder / "cell.rrd")},
+        **(extra or {}),
+    }
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "cell.yaml"
+    path.write_text(yaml.safe_dump(cell, sort_keys=False), encoding="utf-8")
+    return path
+
+
+class Proc:
+    """A ``phri`` child process with its log file."""
+
+    def __init__(self, name: str, args: list[str], log_dir: Path) -> None:
+        self.name = name
+        self.log_path = log_dir / f"{name}.log"
+        self._log = self.log_path.open("ab")
+        self.p = subprocess.Popen([sys.executable, "-m", "service.cli", *args], stdout=self._log,
+                                  stderr=subprocess.STDOUT, start_new_session=True)
+
+    @property
+    def pid(self) -> int:
+        return self.p.pid
+
+    def alive(self) -> bool:
+        return self.p.poll() is None
+
+    def signal(self, sig: int) -> None:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(self.p.pid, sig)
+
+    def wait(self, timeout: float) -> int:
+        return self.p.wait(timeout=timeout)
+
+    def log(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text(encoding="utf-8", errors="replace")
+
+    def stop(self, timeout: float = 10.0) -> int | None:
+        """SIGTERM (after SIGCONT), then SIGKILL of its group if it does not end."""
+        if self.p.poll() is None:
+            self.signal(signal.SIGCONT)
+            self.signal(signal.SIGTERM)
+            try:
+                self.p.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(self.p.pid, signal.SIGKILL)
+                self.p.wait(timeout=timeout)
+        self._log.close()
+        return self.p.returncode
+
+
+@contextlib.contextmanager
+def processes() -> Iterator[Callable[..., Proc]]:
+    """Yields ``start(name, args, log_dir)``; every process started is stopped at the end."""
+    started: list[Proc] = []
+
+    def start(name: str, args: list[str], log_dir: Path) -> Proc:
+        p = Proc(name, args, log_dir)
+        started.append(p)
+        return p
+
+    try:
+        yield start
+    finally:
+        for p in reversed(started):
+            p.stop()
+
+
+def wait_for(pred: Callable[[], Any], timeout: float = 30.0, period: float = 0.05) -> Any:
+    """Poll ``pred`` until it returns something truthy or ``timeout`` [s] passed."""
+    end = time.monotonic() + timeout
+    while True:
+        value = pred()
+        if value or time.monotonic() > end:
+            return value
+        time.sleep(period)
+
+
+def endpoints(cell: Path) -> dict[str, str]:
+    """Listen endpoint of ``driver``, ``controller`` and ``monitor`` of a cell written by `write_cell`."""
+    data = yaml.safe_load(cell.read_text(encoding="utf-8"))
+    r = data["robots"][0]
+    return {"driver": r["driver"]["listen"][0], "controller": r["controller"]["listen"][0],
+            "monitor": data["monitor"]["process"]["listen"][0]}
+
+
+@contextlib.contextmanager
+def client(*eps: str) -> Iterator[Any]:
+    """A Zenoh session of the test connected to ``eps``."""
+    from service.bus.session import BusConfig, close_session, open_session
+
+    s = open_session(BusConfig(connect=list(eps), connect_timeout_ms=500))
+    try:
+        yield s
+    finally:
+        close_session(s)
