@@ -52,9 +52,12 @@ class Constraint(ABC):
         self._hi = np.full(dim, np.inf)
         self._rows = ConstraintRows(self._J, self._dJdq, self._c, self._dc, self._lo, self._hi)
         # Configured limits of each row, for evaluation and reports (±inf where none):
-        # c_min <= c <= c_max [m or rad], |ċ| <= dc_max, a_min <= c̈ <= a_max.
+        # c_min <= c <= c_max [m or rad], v_min <= ċ <= v_max (dc_max = max(|v_min|, v_max)),
+        # a_min <= c̈ <= a_max.
         self.c_min = np.full(dim, -np.inf)
         self.c_max = np.full(dim, np.inf)
+        self.v_min = np.full(dim, -np.inf)
+        self.v_max = np.full(dim, np.inf)
         self.dc_max = np.full(dim, np.inf)
         self.a_min = np.full(dim, -np.inf)
         self.a_max = np.full(dim, np.inf)

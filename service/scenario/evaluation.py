@@ -72,7 +72,8 @@ class TruthEvaluator:
         """Configured row limits per constraint name."""
         return {
             c.name: {
-                "c_min": c.c_min, "c_max": c.c_max, "dc_max": c.dc_max, "a_min": c.a_min, "a_max": c.a_max
+                "c_min": c.c_min, "c_max": c.c_max, "v_min": c.v_min, "v_max": c.v_max,
+                "a_min": c.a_min, "a_max": c.a_max,
             }
             for c in self.constraints
         }
@@ -85,9 +86,18 @@ def _violation(x: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray:
     return np.nan_to_num(np.maximum(v, 0.0), nan=0.0, posinf=0.0)
 
 
+def _relative_excess(x: FloatArray, lo: FloatArray, hi: FloatArray) -> float:
+    """Largest excess over ``hi`` (relative to ``|hi|``) or under ``lo`` (relative to ``|lo|``)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        up = np.nan_to_num(np.maximum(x - hi, 0.0) / np.abs(hi), nan=0.0, posinf=0.0)
+        down = np.nan_to_num(np.maximum(lo - x, 0.0) / np.abs(lo), nan=0.0, posinf=0.0)
+    return float(max(up.max(initial=0.0), down.max(initial=0.0)))
+
+
 def limit_metrics(
     x: FloatArray, dx: FloatArray, ddx: FloatArray | None, lo: FloatArray, hi: FloatArray,
-    v_max: FloatArray, a_max: FloatArray | None,
+    v_max: FloatArray, a_max: FloatArray | None, *, v_min: FloatArray | None = None,
+    a_min: FloatArray | None = None,
 ) -> dict[str, float]:
     """Maximum violations of position, velocity and acceleration limits.
 
@@ -97,8 +107,10 @@ def limit_metrics(
         ddx: Accelerations, shape (T, m), or None.
         lo: Lower position limits, shape (m,) (-inf where none).
         hi: Upper position limits, shape (m,) (+inf where none).
-        v_max: Velocity limits, shape (m,) (inf where none).
-        a_max: Symmetric acceleration limits, shape (m,), or None.
+        v_max: Upper velocity limits, shape (m,) (inf where none).
+        a_max: Upper acceleration limits, shape (m,), or None.
+        v_min: Lower velocity limits (default ``-v_max``).
+        a_min: Lower acceleration limits (default ``-a_max``).
 
     Returns:
         ``position_max_violation`` (units of x), ``position_max_violation_rel`` (fraction of the
@@ -112,13 +124,10 @@ def limit_metrics(
         "position_max_violation": float(pv.max(initial=0.0)),
         "position_max_violation_rel": float((pv / span).max(initial=0.0)),
     }
-    with np.errstate(invalid="ignore", divide="ignore"):
-        vv = np.nan_to_num(np.maximum(np.abs(dx) - v_max, 0.0) / v_max, nan=0.0, posinf=0.0)
-    out["velocity_max_violation_rel"] = float(vv.max(initial=0.0))
+    out["velocity_max_violation_rel"] = _relative_excess(dx, -v_max if v_min is None else v_min, v_max)
     if ddx is not None and a_max is not None:
-        with np.errstate(invalid="ignore", divide="ignore"):
-            av = np.nan_to_num(np.maximum(np.abs(ddx) - a_max, 0.0) / a_max, nan=0.0, posinf=0.0)
-        out["acceleration_max_violation_rel"] = float(av.max(initial=0.0))
+        a_lo = -a_max if a_min is None else a_min
+        out["acceleration_max_violation_rel"] = _relative_excess(ddx, a_lo, a_max)
     else:
         out["acceleration_max_violation_rel"] = 0.0
     return out
@@ -144,8 +153,10 @@ def summarize(rec: Recording, robot: RobotConfig, evaluator: TruthEvaluator, dt:
         c = rec[f"constraint/{name}/c"]
         dc = rec[f"constraint/{name}/dc"]
         ddc = np.gradient(dc, dt, axis=0) if len(dc) > 2 else None
-        a_abs = np.maximum(np.abs(cl["a_min"]), np.abs(cl["a_max"]))
-        limits[name] = limit_metrics(c, dc, ddc, cl["c_min"], cl["c_max"], cl["dc_max"], a_abs)
+        limits[name] = limit_metrics(
+            c, dc, ddc, cl["c_min"], cl["c_max"], cl["v_max"], cl["a_max"],
+            v_min=cl["v_min"], a_min=cl["a_min"],
+        )
     tau = rec["truth/tau_motor"]
     rate = np.abs(np.diff(tau, axis=0)) / dt if len(tau) > 1 else np.zeros_like(tau)
     torque = {
