@@ -31,7 +31,8 @@ import numpy as np
 
 from service.constraints.base import Constraint
 from service.model.snapshot import FloatArray, ModelSnapshot
-from service.solvers.projector import ProjectorConfig, ProjectorSolver
+from service.solvers import _lapack
+from service.solvers.projector import ProjectorConfig, ProjectorSolver, _Level
 from service.tasks.base import Task
 
 
@@ -63,37 +64,77 @@ class AugmentedProjectorSolver(ProjectorSolver):
     ) -> None:
         super().__init__(nv, tasks, constraints, config=config or AugmentedConfig())
         n = nv
-        # Projector applied to each level; level 0 uses the top state's projector.
+        # Projector applied to each level (level 0: I, or N_sat below a saturation task).
         self._Ns: list[FloatArray] = [self._N0] + [np.zeros((n, n)) for _ in self.levels[1:]]
         self._NN = np.zeros((n, n))
+        self._top = False
+        self._y = np.zeros(self._rows.shape[0])
 
     def projector(self, i: int) -> FloatArray:
         """The projector ``Nᵢ`` applied to task ``i`` in the last call (read-only view)."""
-        v = self._Ns[i].view()
+        v = (self._Ns[i] if i or self._top else self._eye).view()
         v.flags.writeable = False
         return v
 
     def _hierarchy(self, snap: ModelSnapshot, top: bool) -> None:
         Mi = snap.M_inv
-        tau, a, vn = self._tau, self._acc, self._vn
-        np.copyto(tau, self._tau0)
-        np.copyto(a, self._a0)
+        a, vn = self._acc, self._vn
+        np.copyto(a, self._a0 if top else self._a_nu)
+        self._top = top
+        self.shortcut_used = False
+        N: FloatArray | None = self._N0 if top else None
         last = len(self.levels) - 1
+        exact = True  # every level so far inverted exactly (its projector is exact)
         for i, lv in enumerate(self.levels):
-            terms = lv.terms
-            N = self._Ns[i]
-            if i == 0 and not top:
-                np.copyto(lv.JhT, terms.J.T)
+            J = lv.terms.J
+            if i == last and (top or i > 0) and self._joint_shortcut_ok(lv, snap, exact):
+                self._joint_last(lv, snap, top)
+                return
+            if N is None:
+                np.copyto(lv.Jh, J)
             else:
-                np.dot(N, terms.J.T, out=lv.JhT)
-            np.dot(Mi, lv.JhT, out=lv.MiJhT)
-            np.dot(lv.JhT.T, lv.MiJhT, out=lv.Li)
+                np.dot(J, N.T, out=lv.Jh)
+            np.dot(lv.Jh, Mi, out=lv.JhMi)
+            np.dot(lv.Jh, lv.JhMi.T, out=lv.Li)
             f = self._task_force(lv, a)
-            np.dot(lv.JhT, f, out=vn)
-            tau += vn
-            np.dot(lv.MiJhT, f, out=vn)
+            exact = exact and lv.inv.regular
+            np.dot(f, lv.JhMi, out=vn)
             a += vn
             if i < last:
-                np.dot(lv.L, lv.MiJhT.T, out=lv.JbT)
-                np.dot(lv.JhT, lv.JbT, out=self._NN)
-                np.subtract(N, self._NN, out=self._Ns[i + 1])
+                np.dot(lv.L, lv.JhMi, out=lv.X)
+                np.dot(lv.Jh.T, lv.X, out=self._NN)
+                Nn = self._Ns[i + 1]
+                np.subtract(self._eye if N is None else N, self._NN, out=Nn)
+                N = Nn
+        np.dot(self._f, self._Jh, out=self._tau)
+        if top:
+            self._tau += self._tau0
+
+    def _joint_last(self, lv: _Level, snap: ModelSnapshot, top: bool) -> None:
+        """Last level ``J = I`` below exactly inverted levels (see `_joint_shortcut_ok`).
+
+        With ``A`` the stacked Jacobians above (saturated rows and the levels' ``Ĵ``, which have
+        the same null space as the levels' Jacobians), the task's acceleration is ``Π r``,
+        ``Π = I - Aᵀ (A Aᵀ)⁻¹ A``, ``r = q̈_cmd - a``, and its torque ``M Π r`` (``= Nᵢ f̂ᵢ`` of
+        Algorithm 1).
+        """
+        self.shortcut_used = True
+        s = lv.s
+        m = self.sjs.m_sat if (top and self.sjs is not None) else 0
+        A = self._rows[self._mm - m : self._mm + s]
+        a, r = self._acc, lv.r
+        terms = lv.terms
+        np.subtract(terms.ddx, a, out=r)
+        r -= terms.dJdq
+        G = self._G[m + s]
+        np.dot(A, A.T, out=G)
+        y = self._y[: m + s]
+        np.dot(A, r, out=y)
+        np.dot(_lapack.solve(G, y), A, out=self._vn)
+        r -= self._vn  # r <- Π r
+        a += r
+        np.dot(self._f[:s], self._Jh[:s], out=self._tau)
+        if top:
+            self._tau += self._tau0
+        np.dot(snap.M, r, out=self._vn)
+        self._tau += self._vn

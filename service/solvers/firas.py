@@ -196,6 +196,15 @@ class FirasSolver(Solver):
         self.eta_var = np.zeros(nv)
         """Per joint: variable gain of eq. 3.10 used this cycle (0 outside the damping zone)."""
 
+    @property
+    def stop_latched(self) -> bool:
+        """True while the hierarchy's SJS stop strategy is latched."""
+        return self.inner.stop_latched
+
+    def release_stop(self) -> None:
+        """Release a latched stop of the hierarchy's SJS loop."""
+        self.inner.release_stop()
+
     def _side(self, j: int, rho: float, drho: float, Lambda: float) -> tuple[float, int, float]:
         """Repulsion magnitude (pushing ``ρ`` up), zone and variable gain for one limit side."""
         rho0 = float(self.rho0[j])

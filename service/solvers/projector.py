@@ -42,32 +42,40 @@ class ProjectorConfig(StrictModel):
         task_singularity: Per task name, thresholds that replace the default (task spaces have
             different units: 1/kg for positions, 1/(kg m²) for rotations and joints).
         saturation: Options of the SJS saturation loop (used when constraints are given).
+        joint_shortcut: Closed form for a last OSC task with ``J = I`` when it gives the same
+            torque as the eigen-decomposition (see `ProjectorSolver._joint_shortcut_ok`).
     """
 
     singularity: SingularityConfig = Field(default_factory=SingularityConfig)
     task_singularity: dict[str, SingularityConfig] = Field(default_factory=dict)
     saturation: SaturationConfig = Field(default_factory=SaturationConfig)
+    joint_shortcut: bool = True
 
 
 class _Level:
-    """Buffers of one task level (dimension k) of a hierarchy with nv joints."""
+    """Buffers of one task level (rows ``s:e`` of the stacked level buffers, ``nv`` joints)."""
 
-    def __init__(self, task: Task, nv: int, sing: SingularityConfig) -> None:
-        k = task.dim
+    def __init__(
+        self, task: Task, s: int, Jh: FloatArray, JhMi: FloatArray, f: FloatArray,
+        sing: SingularityConfig,
+    ) -> None:
+        k, nv = task.dim, Jh.shape[1]
         self.task = task
         self.k = k
+        self.s = s
         self.iwis = task.kind is ImpedanceKind.IWIS
+        self.joint = k == nv and not self.iwis  # candidate for the J = I shortcut
         self.inv = SmoothInverse(k, sing)
-        self.JhT = np.zeros((nv, k))  # Ĵᵀ = N Jᵀ
-        self.MiJhT = np.zeros((nv, k))  # M⁻¹ Ĵᵀ
+        self.Jh = Jh  # Ĵ = J Nᵀ (successive: J Nˢᵘᶜᵀ), view of the stacked buffer
+        self.JhMi = JhMi  # Ĵ M⁻¹ (successive: J M⁻¹)
+        self.f = f  # task force f̂
         self.Li = np.zeros((k, k))  # Λ̂⁻¹
         self.L = np.zeros((k, k))  # Λ̂ (regularised)
-        self.LS = np.zeros((k, k))  # Λ̂^{1/2} (IWIS only)
         self.D = np.zeros((k, k))  # IWIS damping matrix
         self.r = np.zeros(k)  # residual acceleration
-        self.f = np.zeros(k)  # task force f̂
         self.fk = np.zeros(k)  # IWIS spring-damper part
-        self.JbT = np.zeros((k, nv))  # J̄ᵀ = Λ̂ Ĵ M⁻¹ (projector update)
+        self.X = np.zeros((k, nv))  # Λ̂ Ĵ M⁻¹ (projector update)
+        self.eq = np.zeros((k, nv), dtype=bool)
         z = np.zeros(k)
         self.terms = TaskTerms(np.zeros((k, nv)), z, z, z, z, z, z)
         """The task's terms of this cycle (zeros before the first cycle)."""
@@ -108,13 +116,26 @@ class ProjectorSolver(Solver):
         ]:
             if item_nv != nv:
                 raise ShapeError(f"{name!r}: built for nv={item_nv}, solver has nv={nv}")
-        self.levels = [
-            _Level(t, nv, cfg.task_singularity.get(t.name, cfg.singularity)) for t in self.tasks
-        ]
         n = nv
+        K = sum(t.dim for t in self.tasks)
+        # Rows [mm - m, mm) of _rows hold the m saturated constraint rows (filled backwards by
+        # the SJS loop), rows [mm, mm + K) the levels' Ĵ: the Jacobians above any level are one
+        # contiguous block. The torque is one product Σ Ĵᵢᵀ f̂ᵢ = Ĵ_allᵀ f_all.
+        self._mm = min(sum(c.dim for c in self.constraints), n)
+        self._rows = np.zeros((self._mm + K, n))
+        self._Jh = self._rows[self._mm :]
+        self._JhMi = np.zeros((K, n))
+        self._f = np.zeros(K)
+        self.levels: list[_Level] = []
+        s = 0
+        for t in self.tasks:
+            e = s + t.dim
+            sing = cfg.task_singularity.get(t.name, cfg.singularity)
+            self.levels.append(_Level(t, s, self._Jh[s:e], self._JhMi[s:e], self._f[s:e], sing))
+            s = e
         self._eye = np.eye(n)
         # State handed from the saturation level to the hierarchy (Fig. 4.1): torque, projector
-        # and acceleration that the levels above the tasks produce.
+        # and acceleration that the saturation task produces.
         self._tau0 = np.zeros(n)
         self._N0 = np.eye(n)
         self._a0 = np.zeros(n)
@@ -124,10 +145,23 @@ class ProjectorSolver(Solver):
         self._a_nu = np.zeros(n)  # -M⁻¹ ν
         self._a_ext = np.zeros(n)  # M⁻¹ τ_ext
         self._vn = np.zeros(n)
-        self._vk = np.zeros(max(lv.k for lv in self.levels))
+        self._vn2 = np.zeros(n)
+        self._G = [np.zeros((k, k)) for k in range(self._rows.shape[0] + 1)]
+        self.shortcut_used = False
+        """True when the last `_hierarchy` call used the ``J = I`` shortcut for the last task."""
         self.sjs: SaturationLoop | None = (
             SaturationLoop(self, self.constraints, cfg.saturation) if self.constraints else None
         )
+
+    @property
+    def stop_latched(self) -> bool:
+        """True while the SJS stop strategy is latched (after a constraint conflict)."""
+        return self.sjs is not None and self.sjs.stopped
+
+    def release_stop(self) -> None:
+        """Release a latched stop; the next cycle runs the hierarchy again."""
+        if self.sjs is not None:
+            self.sjs.release()
 
     # ------------------------------------------------------------------ per cycle
 
@@ -160,30 +194,38 @@ class ProjectorSolver(Solver):
         if self.sjs is not None:
             self.sjs.run(snap, dt)
         else:
-            self._top_none()
             self._hierarchy(snap, top=False)
         np.add(self._tau, snap.g, out=res.tau)
         np.add(self._acc, self._a_ext, out=res.ddq)
         return res
 
-    def _top_none(self) -> None:
-        """Reset the top state: no saturation task (``τ₀ = 0, N₀ = I, a₀ = -M⁻¹ν``)."""
-        self._tau0[:] = 0.0
-        np.copyto(self._N0, self._eye)
-        np.copyto(self._a0, self._a_nu)
-
     @abstractmethod
     def _hierarchy(self, snap: ModelSnapshot, top: bool) -> None:
-        """Compute the task torques below the top state into ``_tau`` (no g) and ``_acc``.
+        """Compute the torque of the tasks into ``_tau`` (no g) and the acceleration ``_acc``.
 
         Args:
             snap: The snapshot.
-            top: False when ``_tau0, _N0, _a0`` are the neutral state (no saturation task),
-                True when a saturation task sits above the tasks (its torque, null-space
-                projector and acceleration are in those buffers).
+            top: False: no saturation task. True: a saturation task sits above the tasks; its
+                torque, null-space projector and acceleration are in ``_tau0, _N0, _a0``. The
+                SJS loop calls ``top=False`` first in every cycle.
         """
 
     # ------------------------------------------------------------------ helpers
+
+    def _joint_shortcut_ok(self, lv: _Level, snap: ModelSnapshot, exact_above: bool) -> bool:
+        """Whether the last level may use the closed form for ``J = I`` (OSC).
+
+        The eigen-decomposition of a joint task below exactly inverted levels (exact, idempotent
+        projector ``N``) sees ``Λ̂⁻¹ = M⁻¹ N``: zero eigenvalues on the directions the levels
+        above use (cut, ``h = 0``) and the others ``>= 1/λ_max(M) >= 1/tr(M)`` (interlacing);
+        if ``σ_max tr(M) <= 1`` all of them are inverted exactly and the task's acceleration is
+        the Euclidean projection of its residual on the null space of the levels above.
+        """
+        if not (self.config.joint_shortcut and lv.joint and exact_above):
+            return False
+        if lv.inv.sigma_max * float(snap.M.trace()) > 1.0:
+            return False
+        return bool(np.equal(lv.terms.J, self._eye, out=lv.eq).all())
 
     def _task_force(self, lv: _Level, a: FloatArray) -> FloatArray:
         """Task force ``f̂ = Λ̂ (ẍ - J̇ q̇ - J a)`` (OSC) or ``Λ̂ (ẍ_d - J̇ q̇ - J a) + K e + D ė`` (IWIS).
@@ -197,17 +239,16 @@ class ProjectorSolver(Solver):
         terms = lv.terms
         r = lv.r
         np.dot(terms.J, a, out=r)
-        np.add(r, terms.dJdq, out=r)
+        r += terms.dJdq
         np.subtract(terms.ddx, r, out=r)
+        lv.inv.inverse(lv.Li, lv.L)
         if not lv.iwis:
-            lv.inv.inverse(lv.Li, lv.L)
             return np.dot(lv.L, r, out=lv.f)
         return self._iwis_force(lv)
 
     def _iwis_force(self, lv: _Level) -> FloatArray:
         """IWIS force ``Λ̂ (ẍ_d - J̇q̇ - J a) + K e + D ė`` with ``D`` of eq. 2.16 built from Λ̂."""
         terms = lv.terms
-        lv.inv.inverse(lv.Li, lv.L)
         if lv.inv.regular:
             double_diagonalization_damping(lv.L, terms.stiffness, terms.damping, out=lv.D)
         else:

@@ -17,6 +17,7 @@ from pydantic import model_validator
 from service.config.base import StrictModel
 from service.errors import ConfigError
 from service.model.snapshot import FloatArray
+from service.solvers import _lapack
 
 
 class SingularityConfig(StrictModel):
@@ -63,6 +64,11 @@ def smooth_gain(sigma: float, sigma_min: float, sigma_max: float) -> float:
 class SmoothInverse:
     """Preallocated smooth inverse of symmetric positive semi-definite matrices up to size ``k``.
 
+    Regular matrices (every eigenvalue ``>= σ_max``) take a fast path: the plain inverse, accepted
+    when ``1/‖A⁻¹‖_F >= σ_max`` (a lower bound of the smallest eigenvalue, since
+    ``‖A⁻¹‖₂ <= ‖A⁻¹‖_F``). Otherwise, and always right after a matrix that was not regular, the
+    eigen-decomposition of eq. 2.32 is used.
+
     Args:
         k: Largest matrix size.
         config: The thresholds.
@@ -77,9 +83,9 @@ class SmoothInverse:
         self._w = np.zeros(k)
         self._US = np.zeros((k, k))
         self.min_eig = math.inf
-        """Smallest eigenvalue of the last inverted matrix."""
+        """Smallest eigenvalue of the last matrix (a lower bound of it on the fast path)."""
         self.regular = True
-        """True when the last matrix had every eigenvalue at or above ``σ_max``."""
+        """True when the last matrix had every eigenvalue at or above ``σ_max`` (exact inverse)."""
 
     def inverse(self, A: FloatArray, out: FloatArray) -> FloatArray:
         """Write the regularised inverse ``U H(Σ) Σ⁻¹ Uᵀ`` of ``A`` into ``out``.
@@ -91,40 +97,29 @@ class SmoothInverse:
         Returns:
             ``out``.
         """
-        m = A.shape[0]
-        sig, U = np.linalg.eigh(A)
-        w = self._w[:m]
         smin, smax = self.sigma_min, self.sigma_max
-        self.min_eig = float(sig[0])
-        if self.min_eig >= smax:
-            self.regular = True
-            np.divide(1.0, sig, out=w)
-        else:
-            self.regular = False
-            for i, s in enumerate(sig.tolist()):
-                w[i] = smooth_gain(s, smin, smax) / s if s > smin else 0.0
+        if self.regular:  # the last matrix was regular: try the fast path first
+            Ai = _lapack.inv(A)
+            fro2 = float(np.vdot(Ai, Ai))
+            if fro2 * smax * smax <= 1.0:  # False for NaN (singular) too
+                self.min_eig = 1.0 / math.sqrt(fro2)
+                np.copyto(out, Ai)
+                return out
+        m = A.shape[0]
+        sig, U = _lapack.eigh(A)
+        values = sig.tolist()
+        self.min_eig = values[0]
+        self.regular = values[0] >= smax
+        scale = math.pi / (smax - smin)
+        w = []
+        for s in values:
+            if s >= smax:
+                w.append(1.0 / s)
+            elif s <= smin:
+                w.append(0.0)
+            else:  # h(σ)/σ of eq. 2.38
+                w.append((0.5 - 0.5 * math.cos(scale * (s - smin))) / s)
         US = self._US[:m, :m]
         np.multiply(U, w, out=US)
         np.dot(US, U.T, out=out)
-        return out
-
-    def sqrt_inverse(self, A: FloatArray, out: FloatArray, out_sqrt: FloatArray) -> FloatArray:
-        """Like `inverse`, and also write ``(U H Σ⁻¹ Uᵀ)^{1/2}`` into ``out_sqrt``.
-
-        Used by the IWIS damping of an isotropic stiffness, which needs ``Λ̂^{1/2}``.
-        """
-        m = A.shape[0]
-        sig, U = np.linalg.eigh(A)
-        w = self._w[:m]
-        smin, smax = self.sigma_min, self.sigma_max
-        self.min_eig = float(sig[0])
-        self.regular = self.min_eig >= smax
-        for i, s in enumerate(sig.tolist()):
-            w[i] = smooth_gain(s, smin, smax) / s if s > smin else 0.0
-        US = self._US[:m, :m]
-        np.multiply(U, w, out=US)
-        np.dot(US, U.T, out=out)
-        np.sqrt(w, out=w)
-        np.multiply(U, w, out=US)
-        np.dot(US, U.T, out=out_sqrt)
         return out

@@ -50,9 +50,9 @@ class SaturationConfig(StrictModel):
             (enough to saturate every row).
         tolerance: A row counts as violated when ``c̈`` leaves its box by more than this
             [constraint units/s²].
-        conflict_tolerance: Rank test of the saturated rows: the smallest eigenvalue of the
-            row-normalised ``J_sat M⁻¹ J_satᵀ`` (1 for M⁻¹-orthogonal rows, 0 for dependent
-            ones) below this means the constraints conflict.
+        conflict_tolerance: Rank test of the saturated rows: a row whose squared sine of the
+            M⁻¹-angle to the span of the rows already saturated (1 for an M⁻¹-orthogonal row,
+            0 for a dependent one) is below this conflicts with them.
         stop_damping: Brake gain ``D_stop`` of the stop strategy [1/s].
         stop_deceleration: Largest braking deceleration per joint ``a_stop`` [rad/s²].
         latch_stop: Keep braking after a conflict until `SaturationLoop.release` is called.
@@ -104,20 +104,24 @@ class SaturationLoop:
         self._vl = np.zeros(m)
         self._mask = np.zeros(m)  # 0 free, -inf saturated
         self._qe = np.zeros(n)
-        self.m_max = min(m, n)
+        self._ddc0 = np.zeros(m)
+        self.m_max = solver._mm
         mm = self.m_max
         self.sat_rows: list[int] = []
         """Indices (into the stacked rows) of the rows saturated this cycle, in order."""
-        self.JS = np.zeros((mm, n))
+        # The k-th saturated row lives at index mm - 1 - k of every buffer below, so the m rows
+        # saturated so far are the contiguous block [mm - m, mm) (and, in the solver's _rows,
+        # directly above the levels' Jacobians).
+        self.JS = solver._rows[:mm]
         self.dJS = np.zeros(mm)
         self.target = np.zeros(mm)
         self._JSMi = np.zeros((mm, n))  # J_sat M⁻¹ = (M⁻¹ J_satᵀ)ᵀ
-        # One contiguous buffer per size (numpy's out= needs C-contiguous arrays).
-        self._A = [np.zeros((k, k)) for k in range(mm + 1)]
-        self._LS = [np.zeros((k, k)) for k in range(mm + 1)]
+        self._LS = np.zeros((mm, mm))  # Λ_sat of the block, grown by bordering
+        self._tt = np.zeros(mm)
+        self._TT = np.zeros((mm, mm))
         self._rS = np.zeros(mm)
         self._fS = np.zeros(mm)
-        self._JbT = np.zeros((mm, n))
+        self._X = np.zeros((mm, n))
         self._NN = np.zeros((n, n))
         self._stop_acc = np.zeros(n)
         self.stopped = False
@@ -128,24 +132,25 @@ class SaturationLoop:
         self.stopped = False
 
     def _gather(self, snap: ModelSnapshot, dt: float) -> None:
-        for c, sl in zip(self.constraints, self._slices, strict=True):
-            rows = c.compute(snap, dt)
-            np.copyto(self.Jc[sl], rows.J)
-            np.copyto(self.dJc[sl], rows.dJdq)
-            np.copyto(self.lo[sl], rows.ddc_min)
-            np.copyto(self.hi[sl], rows.ddc_max)
+        rows = [c.compute(snap, dt) for c in self.constraints]
+        np.concatenate([r.J for r in rows], out=self.Jc)
+        np.concatenate([r.dJdq for r in rows], out=self.dJc)
+        np.concatenate([r.ddc_min for r in rows], out=self.lo)
+        np.concatenate([r.ddc_max for r in rows], out=self.hi)
+        # Part of the prediction that does not change within the cycle: J_c M⁻¹ τ_ext + J̇_c q̇.
+        np.dot(self.Jc, self.solver._a_ext, out=self._ddc0)
+        self._ddc0 += self.dJc
 
-    def _predict(self) -> tuple[int, float]:
+    def _predict(self, masked: bool) -> tuple[int, float]:
         """Predicted ``c̈`` of the current solution; returns the worst free row and its violation."""
-        s = self.solver
-        np.add(s._acc, s._a_ext, out=self._qe)
-        np.dot(self.Jc, self._qe, out=self.ddc)
-        self.ddc += self.dJc
+        np.dot(self.Jc, self.solver._acc, out=self.ddc)
+        self.ddc += self._ddc0
         np.subtract(self.ddc, self.hi, out=self._vh)
         np.subtract(self.lo, self.ddc, out=self._vl)
         np.maximum(self._vh, self._vl, out=self._vh)
-        self._vh += self._mask
-        j = int(np.argmax(self._vh))
+        if masked:
+            self._vh += self._mask
+        j = int(self._vh.argmax())
         return j, float(self._vh[j])
 
     def run(self, snap: ModelSnapshot, dt: float) -> None:
@@ -158,17 +163,17 @@ class SaturationLoop:
         s = self.solver
         diag = s.result.diag
         self._gather(snap, dt)
-        diag.active[:] = 0.0
-        self.sat_rows.clear()
+        if self.sat_rows:
+            diag.active[:] = 0.0
+            self._mask[:] = 0.0
+            self.sat_rows.clear()
         if self.stopped:
             self._stop(snap, event=None)
             return
-        self._mask[:] = 0.0
-        s._top_none()
         s._hierarchy(snap, top=False)
         tol = self.config.tolerance
         for _ in range(self.max_iterations):
-            j, v = self._predict()
+            j, v = self._predict(bool(self.sat_rows))
             if not v > tol:
                 break
             diag.iterations += 1
@@ -176,9 +181,10 @@ class SaturationLoop:
             if m == self.m_max:
                 self._conflict(snap, j, "more saturated rows than joints")
                 return
-            self.JS[m] = self.Jc[j]
-            self.dJS[m] = self.dJc[j]
-            self.target[m] = self.hi[j] if self.ddc[j] > self.hi[j] else self.lo[j]
+            k = self.m_max - 1 - m
+            self.JS[k] = self.Jc[j]
+            self.dJS[k] = self.dJc[j]
+            self.target[k] = self.hi[j] if self.ddc[j] > self.hi[j] else self.lo[j]
             self._mask[j] = -math.inf
             self.sat_rows.append(j)
             diag.active[j] = 1.0
@@ -187,50 +193,72 @@ class SaturationLoop:
                 return
             s._hierarchy(snap, top=True)
         else:
-            j, v = self._predict()
+            j, v = self._predict(bool(self.sat_rows))
             if v > tol:
                 diag.events.append(
                     f"sjs: iteration limit {self.max_iterations} reached, row "
                     f"{self.row_names[j]} still violated by {v:.3g}"
                 )
 
+    @property
+    def m_sat(self) -> int:
+        """Number of rows saturated so far in this cycle."""
+        return len(self.sat_rows)
+
     def _saturation_level(self, snap: ModelSnapshot, m: int) -> bool:
-        """Build the saturation task of the first ``m`` saturated rows into the solver's top state.
+        """Add the m-th saturated row (already in ``JS[mm - m]``) to the saturation task.
+
+        ``Λ_sat`` grows by bordering: with the new row ``j``, ``α = j M⁻¹ jᵀ``, the coupling
+        ``a = J_old M⁻¹ jᵀ``, ``t = Λ_old a`` and the Schur complement ``δ = α - aᵀ t``,
+
+            Λ_new = [[1/δ, -tᵀ/δ], [-t/δ, Λ_old + t tᵀ/δ]].
+
+        ``δ/α`` is the squared sine of the M⁻¹-angle between the new row and the span of the
+        saturated rows; below ``conflict_tolerance`` the rows have lost rank (conflict).
 
         Returns:
-            False if the rows are (nearly) linearly dependent (conflict).
+            False on a conflict (the solver's top state is then not updated).
         """
         s = self.solver
-        Mi = snap.M_inv
-        JS = self.JS[:m]
-        JSMi = self._JSMi[:m]
-        A = self._A[m]
-        np.dot(JS, Mi, out=JSMi)
-        np.dot(JS, JSMi.T, out=A)
-        d = np.sqrt(np.maximum(np.diagonal(A), 0.0))
-        if float(d.min()) <= 1e-12 * max(1.0, float(d.max())):
-            return False
-        C = A / np.outer(d, d)
-        w, U = np.linalg.eigh(C)
-        if float(w[0]) < self.config.conflict_tolerance:
-            return False
-        LS = self._LS[m]
-        np.dot(U / w, U.T, out=LS)
-        LS /= np.outer(d, d)
+        mm = self.m_max
+        i0 = mm - m
+        JS = self.JS[i0:]
+        JSMi = self._JSMi[i0:]
+        np.dot(JS[0], snap.M_inv, out=JSMi[0])
+        alpha = float(np.dot(JSMi[0], JS[0]))
+        LS = self._LS[i0:, i0:]
+        if m == 1:
+            if not alpha > 1e-12:
+                return False
+            LS[0, 0] = 1.0 / alpha
+        else:
+            a = np.dot(JS[1:], JSMi[0])
+            t = self._tt[i0 + 1 :]
+            np.dot(LS[1:, 1:], a, out=t)
+            delta = alpha - float(np.dot(a, t))
+            if not delta > self.config.conflict_tolerance * alpha:
+                return False
+            t /= delta  # t <- t/δ; then t tᵀ/δ (old t) = δ t tᵀ (new t)
+            TT = self._TT[i0 + 1 :, i0 + 1 :]
+            np.multiply.outer(t, t * delta, out=TT)
+            LS[1:, 1:] += TT
+            np.negative(t, out=LS[0, 1:])
+            np.negative(t, out=LS[1:, 0])
+            LS[0, 0] = 1.0 / delta
         # f_sat = Λ (c̈_sat - J̇q̇ - J M⁻¹(τ_ext - ν)): the rows hold under the external torque.
-        r = self._rS[:m]
+        r = self._rS[i0:]
         np.add(s._a_nu, s._a_ext, out=self._qe)
         np.dot(JS, self._qe, out=r)
-        r += self.dJS[:m]
-        np.subtract(self.target[:m], r, out=r)
-        f = self._fS[:m]
+        r += self.dJS[i0:]
+        np.subtract(self.target[i0:], r, out=r)
+        f = self._fS[i0:]
         np.dot(LS, r, out=f)
-        np.dot(JS.T, f, out=s._tau0)
-        np.dot(JSMi.T, f, out=s._a0)
+        np.dot(f, JS, out=s._tau0)
+        np.dot(f, JSMi, out=s._a0)
         s._a0 += s._a_nu
-        JbT = self._JbT[:m]
-        np.dot(LS, JSMi, out=JbT)
-        np.dot(JS.T, JbT, out=self._NN)
+        X = self._X[i0:]
+        np.dot(LS, JSMi, out=X)
+        np.dot(JS.T, X, out=self._NN)
         np.subtract(s._eye, self._NN, out=s._N0)
         return True
 
@@ -255,6 +283,5 @@ class SaturationLoop:
         if event is not None:
             diag.events.append(event)
         # Report the prediction of the braking command.
-        np.add(s._acc, s._a_ext, out=self._qe)
-        np.dot(self.Jc, self._qe, out=self.ddc)
-        self.ddc += self.dJc
+        np.dot(self.Jc, a, out=self.ddc)
+        self.ddc += self._ddc0

@@ -26,7 +26,7 @@ import numpy as np
 
 from service.constraints.base import Constraint
 from service.model.snapshot import FloatArray, ModelSnapshot
-from service.solvers.projector import ProjectorConfig, ProjectorSolver
+from service.solvers.projector import ProjectorConfig, ProjectorSolver, _Level
 from service.tasks.base import Task
 
 
@@ -58,7 +58,7 @@ class SuccessiveProjectorSolver(ProjectorSolver):
     ) -> None:
         super().__init__(nv, tasks, constraints, config=config or SuccessiveConfig())
         n = nv
-        self._Ns: list[FloatArray] = [np.eye(n)] + [np.zeros((n, n)) for _ in self.levels[1:]]
+        self._Ns: list[FloatArray] = [self._eye] + [np.zeros((n, n)) for _ in self.levels[1:]]
         self._NN = np.zeros((n, n))
         self._tau_stack = np.zeros(n)
 
@@ -69,28 +69,45 @@ class SuccessiveProjectorSolver(ProjectorSolver):
         return v
 
     def _stack(self, snap: ModelSnapshot) -> None:
+        """``τ_stack = Σ Nᵢˢᵘᶜ τᵢ`` (eq. 2.21-2.24, without g)."""
         Mi = snap.M_inv
-        ts, vn = self._tau_stack, self._vn
-        ts[:] = 0.0
+        ts = self._tau_stack
         last = len(self.levels) - 1
+        self.shortcut_used = False
+        joint: _Level | None = None
         for i, lv in enumerate(self.levels):
             terms = lv.terms
             J = terms.J
             N = self._Ns[i]
-            # Task alone: MiJhT holds M⁻¹ Jᵀ, Li = J M⁻¹ Jᵀ, JhT = N Jᵀ.
-            np.dot(Mi, J.T, out=lv.MiJhT)
-            np.dot(J, lv.MiJhT, out=lv.Li)
-            f = self._task_force(lv, self._a_nu)
+            if i == last and self._joint_shortcut_ok(lv, snap, True):
+                joint = lv
+                break
+            # The task alone: JhMi = J M⁻¹, Λ⁻¹ = J M⁻¹ Jᵀ; Jh = J Nᵀ, so Jhᵀ f = N Jᵀ f.
+            np.dot(J, Mi, out=lv.JhMi)
+            np.dot(J, lv.JhMi.T, out=lv.Li)
+            self._task_force(lv, self._a_nu)
             if i == 0:
-                np.copyto(lv.JhT, J.T)
+                np.copyto(lv.Jh, J)
             else:
-                np.dot(N, J.T, out=lv.JhT)
-            np.dot(lv.JhT, f, out=vn)
-            ts += vn
+                np.dot(J, N.T, out=lv.Jh)
             if i < last:
-                np.dot(lv.L, lv.MiJhT.T, out=lv.JbT)
-                np.dot(lv.JhT, lv.JbT, out=self._NN)
+                np.dot(lv.L, lv.JhMi, out=lv.X)
+                np.dot(lv.Jh.T, lv.X, out=self._NN)
                 np.subtract(N, self._NN, out=self._Ns[i + 1])
+        if joint is None:
+            np.dot(self._f, self._Jh, out=ts)
+            return
+        # Last task with J = I: Λ = M exactly (eigenvalues of M⁻¹ >= 1/tr(M) >= σ_max), so
+        # τ_k = M (q̈_cmd - J̇q̇) + ν, projected by N_k.
+        self.shortcut_used = True
+        s = joint.s
+        r, vn = joint.r, self._vn
+        np.subtract(joint.terms.ddx, joint.terms.dJdq, out=r)
+        np.dot(snap.M, r, out=vn)
+        vn += snap.nu
+        np.dot(self._Ns[len(self.levels) - 1], vn, out=ts)
+        np.dot(self._f[:s], self._Jh[:s], out=vn)
+        ts += vn
 
     def _hierarchy(self, snap: ModelSnapshot, top: bool) -> None:
         if not top:

@@ -126,8 +126,9 @@ def _upper_bound(
     pos = 2.0 * (d - dc * dt) / dt**2
     vel = (v_max - dc) / dt
     s = 2.0 * d - dc * dt
-    y = np.maximum(s, 0.0) / (0.5 * dt + np.sqrt(0.25 * dt**2 + np.maximum(s, 0.0) / a_max))
-    shaped = np.where(s >= 0.0, (y - dc) / dt, pos)
+    sf = np.where(np.isfinite(s), np.maximum(s, 0.0), 0.0)  # no limit: no shaped term
+    y = sf / (0.5 * dt + np.sqrt(0.25 * dt**2 + sf / a_max))
+    shaped = np.where(np.isfinite(s), np.where(s >= 0.0, (y - dc) / dt, pos), np.inf)
     out: FloatArray = np.minimum.reduce([pos, vel, shaped, a_max])
     return out
 

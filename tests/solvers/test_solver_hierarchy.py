@@ -214,3 +214,51 @@ def test_rejects_mismatched_task(model: RobotModel) -> None:
         AugmentedProjectorSolver(7, [MatrixTask("m", np.ones((1, 6)))])
     with pytest.raises(SolverError, match="empty"):
         AugmentedProjectorSolver(7, [])
+
+
+@pytest.mark.parametrize("cls", SOLVERS)
+@pytest.mark.parametrize("stack", ["pos+damping", "pos+elbow+damping", "pose+posture"])
+def test_joint_shortcut_equals_eigen_decomposition(
+    model: RobotModel, rng: np.random.Generator, cls: type[ProjectorSolver], stack: str
+) -> None:
+    """The closed form for a last ``J = I`` task gives the thesis's eigen-decomposition result."""
+    from solver_doubles import JointLimitBox, JointPosture
+
+    def tasks() -> list[Task]:
+        out: list[Task] = []
+        if stack.startswith("pose"):
+            out.append(FrameTask("tcp", "tcp", [0, 1, 2, 3, 4, 5], 7))
+        else:
+            out.append(FrameTask("tcp", "tcp", [0, 1, 2], 7))
+        if "elbow" in stack:
+            out.append(FrameTask("elbow", "elbow", [0, 1], 7))
+        out.append(JointPosture(7, np.zeros(7), K=30.0, D=10.0) if "posture" in stack
+                   else JointDamping(7, 5.0))
+        return out
+
+    ccls = AugmentedConfig if cls is AugmentedProjectorSolver else SuccessiveConfig
+    limits = JointLimitBox(model.q_min + 0.3, model.q_max - 0.3, model.dq_max, np.full(7, 8.0))
+    for constraints in ([], [limits]):
+        fast_tasks, slow_tasks = tasks(), tasks()
+        fast = cls(7, fast_tasks, constraints, config=ccls())
+        slow = cls(7, slow_tasks, constraints, config=ccls(joint_shortcut=False))
+        used = used_top = 0
+        for _ in range(12):
+            q, dq = random_state(model, rng)
+            for ft, st in zip(fast_tasks, slow_tasks, strict=True):
+                if isinstance(ft, FrameTask) and isinstance(st, FrameTask):
+                    ft.ddx = st.ddx = rng.normal(0.0, 3.0, ft.dim)
+            snap = model.update(q, dq)
+            tau_ext = rng.normal(0.0, 0.5, 7) * np.array([4, 4, 2, 2, 0.3, 0.1, 0.05])
+            a = fast.solve(snap, 0.0, 1e-3, tau_ext)
+            ta, ia = a.tau.copy(), a.diag.iterations
+            used += fast.shortcut_used
+            used_top += fast.shortcut_used and ia > 0
+            b = slow.solve(snap, 0.0, 1e-3, tau_ext)
+            assert not slow.shortcut_used
+            assert ia == b.diag.iterations
+            np.testing.assert_allclose(ta, b.tau, rtol=1e-8, atol=1e-8)
+        if not constraints:
+            assert used >= 6  # the shortcut was taken
+        elif stack == "pos+damping" and cls is AugmentedProjectorSolver:
+            assert used_top >= 1  # ... also below a saturation task
