@@ -38,15 +38,22 @@ class ProjectorConfig(StrictModel):
     """Options shared by the projector solvers.
 
     Attributes:
-        singularity: Default thresholds of the smooth inversion (eq. 2.37).
-        task_singularity: Per task name, thresholds that replace the default (task spaces have
-            different units: 1/kg for positions, 1/(kg m²) for rotations and joints).
+        singularity: Default thresholds of the smooth inversion (eq. 2.37) [1/kg for position
+            rows; rotation rows mix in 1/(kg m²)].
+        joint_singularity: Default thresholds of joint-space tasks (``dim == nv``)
+            [1/(kg m²)]. Below a task inside its band, a joint task takes over the directions
+            that task releases; thresholds much smaller than ``1/λ_max(M)`` make that hand-over
+            steep (tested: up to 14 Nm per mrad with the Cartesian defaults, 2.3 with these).
+        task_singularity: Per task name, thresholds that replace the defaults.
         saturation: Options of the SJS saturation loop (used when constraints are given).
         joint_shortcut: Closed form for a last OSC task with ``J = I`` when it gives the same
             torque as the eigen-decomposition (see `ProjectorSolver._joint_shortcut_ok`).
     """
 
     singularity: SingularityConfig = Field(default_factory=SingularityConfig)
+    joint_singularity: SingularityConfig = Field(
+        default_factory=lambda: SingularityConfig(sigma_min=0.02, sigma_max=0.15)
+    )
     task_singularity: dict[str, SingularityConfig] = Field(default_factory=dict)
     saturation: SaturationConfig = Field(default_factory=SaturationConfig)
     joint_shortcut: bool = True
@@ -130,7 +137,8 @@ class ProjectorSolver(Solver):
         s = 0
         for t in self.tasks:
             e = s + t.dim
-            sing = cfg.task_singularity.get(t.name, cfg.singularity)
+            default = cfg.joint_singularity if t.dim == n else cfg.singularity
+            sing = cfg.task_singularity.get(t.name, default)
             self.levels.append(_Level(t, s, self._Jh[s:e], self._JhMi[s:e], self._f[s:e], sing))
             s = e
         self._eye = np.eye(n)

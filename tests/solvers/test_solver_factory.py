@@ -110,3 +110,12 @@ def test_options_reach_the_solver(model: RobotModel) -> None:
 def test_bad_configs_are_rejected(data: dict[str, Any], match: str) -> None:
     with pytest.raises(ValidationError, match=match):
         ADAPTER.validate_python(data)
+
+
+def test_joint_tasks_get_the_joint_thresholds() -> None:
+    cfg = ADAPTER.validate_python(
+        {"kind": "successive", "joint_singularity": {"sigma_min": 0.03, "sigma_max": 0.3}}
+    )
+    solver = build_solver(cfg, 7, tasks(), [])
+    assert isinstance(solver, SuccessiveProjectorSolver)
+    assert (solver.levels[0].inv.sigma_min, solver.levels[1].inv.sigma_min) == (0.005, 0.03)

@@ -232,8 +232,9 @@ def test_joint_shortcut_equals_eigen_decomposition(
             out.append(FrameTask("tcp", "tcp", [0, 1, 2], 7))
         if "elbow" in stack:
             out.append(FrameTask("elbow", "elbow", [0, 1], 7))
-        out.append(JointPosture(7, np.zeros(7), K=30.0, D=10.0) if "posture" in stack
-                   else JointDamping(7, 5.0))
+        out.append(
+            JointPosture(7, np.zeros(7), K=30.0, D=10.0) if "posture" in stack else JointDamping(7, 5.0)
+        )
         return out
 
     ccls = AugmentedConfig if cls is AugmentedProjectorSolver else SuccessiveConfig
