@@ -33,6 +33,19 @@ def _cmd_scenario_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_study_run(args: argparse.Namespace) -> int:
+    from service.scenario.study import run_study
+
+    result = run_study(args.study, args.out, progress=args.progress)
+    ok = True
+    for e in result.entries:
+        r = e.report
+        ok = ok and bool(r["ok"])
+        print(f"{e.label:>24} seed {e.seed:<4} ok={r['ok']}  {e.result.report_path}")
+    print(f"summary: {Path(args.out) / 'study.json'}")
+    return 0 if ok else 1
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from service.config.scenario import load_scenario
     from service.model.robot_model import RobotModel
@@ -71,6 +84,15 @@ def build_parser() -> argparse.ArgumentParser:
     chk = sc.add_parser("check", help="validate a scenario config without running it")
     chk.add_argument("scenario", type=Path)
     chk.set_defaults(func=_cmd_scenario_check)
+
+    st = sub.add_parser("study", help="several scenario runs side by side").add_subparsers(
+        dest="study_cmd", required=True
+    )
+    srun = st.add_parser("run", help="run every scenario of a study and draw its comparison figures")
+    srun.add_argument("study", type=Path)
+    srun.add_argument("--out", type=Path, required=True, help="output folder")
+    srun.add_argument("--progress", action="store_true", help="progress bar per run")
+    srun.set_defaults(func=_cmd_study_run)
 
     demo = sub.add_parser("demo", help="run the default demo; writes an .rrd recording and PNG figures")
     demo.add_argument("--scenario", type=Path, default=DEFAULT_DEMO)

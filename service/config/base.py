@@ -7,6 +7,7 @@ Every model forbids unknown keys and is immutable. `load_yaml_model` turns any f
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
@@ -86,6 +87,56 @@ def read_yaml(path: Path) -> dict[str, Any]:
     return data
 
 
+def validate_model(path: Path | str, data: dict[str, Any], model: type[M], **context: Any) -> M:
+    """Validate an already-read mapping as if it came from the YAML file ``path``.
+
+    Raises:
+        ConfigError: Naming the file, the key and the reason.
+    """
+    path = Path(path)
+    ctx = {"base_dir": path.resolve().parent, "file": path, **context}
+    try:
+        return model.model_validate(data, context=ctx)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(path, exc)) from exc
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from exc
+
+
+_INDEX = re.compile(r"^([^\[\]]+)((?:\[\d+\])*)$")
+
+
+def set_dotted(data: dict[str, Any], key: str, value: Any, *, where: str = "overrides") -> None:
+    """Set ``data[a][b][i]... = value`` for a dotted key such as ``controller.tasks[0].stiffness``.
+
+    Intermediate mappings are created when missing; list indices must exist.
+
+    Raises:
+        ConfigError: If the key is malformed or walks through something that is not a mapping/list.
+    """
+    parts = key.split(".")
+    node: Any = data
+    for n, part in enumerate(parts):
+        m = _INDEX.match(part)
+        if m is None:
+            raise ConfigError(f"{where}: {key}: malformed key part {part!r}")
+        name, idx = m.group(1), [int(i) for i in re.findall(r"\[(\d+)\]", m.group(2))]
+        last = n == len(parts) - 1
+        if not isinstance(node, dict):
+            raise ConfigError(f"{where}: {key}: {part!r} is inside a {type(node).__name__}, not a mapping")
+        if last and not idx:
+            node[name] = value
+            return
+        node = node.setdefault(name, {} if idx == [] else node.get(name))
+        for j, i in enumerate(idx):
+            if not isinstance(node, list) or i >= len(node):
+                raise ConfigError(f"{where}: {key}: index [{i}] does not exist")
+            if last and j == len(idx) - 1:
+                node[i] = value
+                return
+            node = node[i]
+
+
 def load_yaml_model(path: Path | str, model: type[M], **context: Any) -> M:
     """Load and validate a YAML file into ``model``.
 
@@ -102,11 +153,4 @@ def load_yaml_model(path: Path | str, model: type[M], **context: Any) -> M:
         ConfigError: Naming the file, the key and the reason.
     """
     path = Path(path)
-    data = read_yaml(path)
-    ctx = {"base_dir": path.resolve().parent, "file": path, **context}
-    try:
-        return model.model_validate(data, context=ctx)
-    except ValidationError as exc:
-        raise ConfigError(format_validation_error(path, exc)) from exc
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from exc
+    return validate_model(path, read_yaml(path), model, **context)

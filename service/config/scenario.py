@@ -6,10 +6,18 @@ import math
 from pathlib import Path
 from typing import Any, Literal
 
-from drivers.mujoco_fri.config import SimConfig
+import numpy as np
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
-from service.config.base import AngleList, StrictModel, load_yaml_model
+from drivers.mujoco_fri.config import SimConfig
+from service.config.base import (
+    AngleList,
+    StrictModel,
+    load_yaml_model,
+    read_yaml,
+    set_dotted,
+    validate_model,
+)
 from service.config.robot import RobotConfig, load_robot_config
 from service.constraints.factory import ConstraintConfig
 from service.errors import ConfigError
@@ -37,11 +45,41 @@ class ControllerConfig(StrictModel):
     stop_damping: float = Field(default=5.0, ge=0)
 
 
+class RandomInitial(StrictModel):
+    """Draw the initial joint positions uniformly in ``[low, high]`` [rad] from the run's seed."""
+
+    low: AngleList
+    high: AngleList
+
+    @model_validator(mode="after")
+    def _ordered(self) -> RandomInitial:
+        if len(self.low) != len(self.high):
+            raise ValueError(f"high: expected {len(self.low)} values (as low), got {len(self.high)}")
+        for i, (lo, hi) in enumerate(zip(self.low, self.high, strict=True)):
+            if not lo <= hi:
+                raise ValueError(f"joint {i}: low ({lo:.6g}) must be <= high ({hi:.6g})")
+        return self
+
+
 class InitialState(StrictModel):
-    """Initial joint state. ``q`` [rad] (or ``{deg: [...]}``), ``dq`` [rad/s]."""
+    """Initial joint state.
+
+    Attributes:
+        q: Joint positions [rad] (or ``{deg: [...]}``); the nominal start.
+        dq: Joint velocities [rad/s] (default zero).
+        random: If given, ``q`` is drawn uniformly from this box with the scenario's seed.
+    """
 
     q: AngleList
     dq: list[float] | None = None
+    random: RandomInitial | None = None
+
+    def draw(self, seed: int) -> list[float]:
+        """The initial joint positions for a run with ``seed`` [rad]."""
+        if self.random is None:
+            return list(self.q)
+        rng = np.random.default_rng(seed)
+        return [float(v) for v in rng.uniform(self.random.low, self.random.high)]
 
 
 class ScenarioConfig(StrictModel):
@@ -86,6 +124,11 @@ class ScenarioConfig(StrictModel):
 
     @model_validator(mode="after")
     def _initial_size(self) -> ScenarioConfig:
+        if self.initial.random is not None and len(self.initial.random.low) != len(self.initial.q):
+            raise ValueError(
+                f"initial.random.low: expected {len(self.initial.q)} values (as initial.q), "
+                f"got {len(self.initial.random.low)}"
+            )
         if self.initial.dq is not None and len(self.initial.dq) != len(self.initial.q):
             raise ValueError(
                 f"initial.dq: expected {len(self.initial.q)} values (as initial.q), "
@@ -94,19 +137,41 @@ class ScenarioConfig(StrictModel):
         return self
 
 
-def load_scenario(path: Path | str) -> tuple[ScenarioConfig, RobotConfig]:
+def load_scenario(
+    path: Path | str, overrides: dict[str, Any] | None = None
+) -> tuple[ScenarioConfig, RobotConfig]:
     """Load a scenario and its robot, cross-checking sizes.
+
+    Args:
+        path: The scenario YAML.
+        overrides: Dotted keys (``controller.tasks[0].stiffness``) to set before validation.
 
     Raises:
         ConfigError: Naming the file, the key and the reason.
     """
-    cfg = load_yaml_model(path, ScenarioConfig)
+    path = Path(path)
+    if overrides:
+        data = read_yaml(path)
+        for key, value in overrides.items():
+            set_dotted(data, key, value, where=str(path))
+        cfg = validate_model(path, data, ScenarioConfig)
+    else:
+        cfg = load_yaml_model(path, ScenarioConfig)
     robot = load_robot_config(cfg.robot)
     if len(cfg.initial.q) != robot.dof:
         raise ConfigError(
             f"{path}: initial.q: expected {robot.dof} values (joints of {robot.name}), "
             f"got {len(cfg.initial.q)}"
         )
+    if cfg.initial.random is not None:
+        boxes = zip(robot.limits.position_min, robot.limits.position_max,
+                    cfg.initial.random.low, cfg.initial.random.high, strict=True)
+        for i, (lo, hi, rlo, rhi) in enumerate(boxes):
+            if rlo < lo or rhi > hi:
+                raise ConfigError(
+                    f"{path}: initial.random: joint {i} box [{rlo:.6g}, {rhi:.6g}] leaves the hardware "
+                    f"range [{lo:.6g}, {hi:.6g}]"
+                )
     for i, (q, lo, hi) in enumerate(
         zip(cfg.initial.q, robot.limits.position_min, robot.limits.position_max, strict=True)
     ):

@@ -9,13 +9,14 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
 from service.config.robot import RobotConfig
 from service.scenario.evaluation import TruthEvaluator
 from service.scenario.recording import Recording
 
 
-def _joint_grid(n: int) -> tuple[plt.Figure, np.ndarray]:
+def _joint_grid(n: int) -> tuple[Figure, np.ndarray]:
     cols = 4 if n > 4 else n
     rows = int(np.ceil(n / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), sharex=True, squeeze=False)
@@ -24,7 +25,7 @@ def _joint_grid(n: int) -> tuple[plt.Figure, np.ndarray]:
     return fig, axes
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
+def _save(fig: Figure, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

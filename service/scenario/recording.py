@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -52,7 +53,8 @@ class Recording:
 
     def save(self, path: Path) -> None:
         """Write all channels to a compressed ``.npz`` (no pickle)."""
-        np.savez_compressed(path, **{k: v[: self.rows] for k, v in self._data.items()})
+        arrays: dict[str, Any] = {k: v[: self.rows] for k, v in self._data.items()}
+        np.savez_compressed(path, allow_pickle=False, **arrays)
 
     @classmethod
     def load(cls, path: Path) -> Recording:

@@ -11,10 +11,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from drivers.mujoco_fri import MujocoFriRobot
 from tqdm import tqdm
 
 from drivers.fri.protocol import SessionState
+from drivers.mujoco_fri import MujocoFriRobot
 from service.config.robot import RobotConfig
 from service.config.scenario import ScenarioConfig, load_scenario
 from service.control.build import build_controller
@@ -61,7 +61,7 @@ def run_scenario(cfg: ScenarioConfig, robot_cfg: RobotConfig, out_dir: Path, *,
     out_dir.mkdir(parents=True, exist_ok=True)
     robot = MujocoFriRobot(robot_cfg, cfg.sim, seed=cfg.seed)
     dt = robot.dt
-    q0 = np.array(cfg.initial.q, dtype=float)
+    q0 = np.array(cfg.initial.draw(cfg.seed), dtype=float)
     dq0 = None if cfg.initial.dq is None else np.array(cfg.initial.dq, dtype=float)
     robot.reset(q0, dq0)
     ctrl = build_controller(cfg.controller, robot_cfg, dt)
@@ -108,7 +108,9 @@ def run_scenario(cfg: ScenarioConfig, robot_cfg: RobotConfig, out_dir: Path, *,
     wall = time.perf_counter() - wall
 
     metrics = summarize(rec, robot_cfg, evaluator, dt * cfg.record_every)
-    events = [{"t": e.t, "kind": e.kind, "detail": e.detail} for e in ctrl.status.events]
+    events: list[dict[str, Any]] = [
+        {"t": e.t, "kind": e.kind, "detail": e.detail} for e in ctrl.status.events
+    ]
     events += [{"t": float(t), "kind": str(kind), "detail": str(detail)} for t, kind, detail in robot.events]
     events.sort(key=lambda e: float(e["t"]))
     final_state = robot.monitoring().session_state
