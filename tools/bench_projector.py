@@ -11,8 +11,8 @@ import failure) uses the test doubles of ``tests/solvers/solver_doubles.py`` ins
 
 States come from a closed-loop run (pinocchio ABA, 1 ms) in which the tcp is pulled through a
 wall and joint 4 towards its limit, so part of the cycles saturate rows. Timed per cycle:
-``RobotModel.update``, ``solver.solve`` (which runs the tasks' and constraints' ``compute``) and
-their sum; p50 and p99 [µs], for all cycles and split by the number of saturated rows. Also
+``RobotModel.update``, ``solver.solve`` (which runs the tasks' and constraints' ``compute``; these
+are also timed alone to give the solver's own share) and their sum; p50 and p99 [µs], for all cycles and split by the number of saturated rows. Also
 prints the number of numpy calls the solver's own code makes in one ``solve``.
 """
 
@@ -189,6 +189,7 @@ def main() -> None:
     clock = time.perf_counter_ns
     t_upd = np.empty(args.cycles)
     t_sol = np.empty(args.cycles)
+    t_tc = np.empty(args.cycles)
     n_act = np.empty(args.cycles, dtype=int)
     for i in range(args.cycles):
         q, dq = states[i % k]
@@ -197,7 +198,12 @@ def main() -> None:
         t1 = clock()
         res = solver.solve(snap, i * DT, DT, tau_ext)
         t2 = clock()
-        t_upd[i], t_sol[i] = (t1 - t0) * 1e-3, (t2 - t1) * 1e-3
+        for t in tasks:  # the same computes again, timed alone (they only read the snapshot)
+            t.compute(snap, i * DT)
+        for c in cons:
+            c.compute(snap, DT)
+        t3 = clock()
+        t_upd[i], t_sol[i], t_tc[i] = (t1 - t0) * 1e-3, (t2 - t1) * 1e-3, (t3 - t2) * 1e-3
         n_act[i] = res.diag.iterations if not res.diag.stopped else -1
         if res.diag.stopped:
             solver.release_stop()  # type: ignore[attr-defined]
@@ -210,12 +216,15 @@ def main() -> None:
     print(f"{args.cycles} cycles (first {warm.start} dropped)")
     line("RobotModel.update", t_upd[warm])
     line("solver.solve (incl. tasks, constraints)", t_sol[warm])
+    line("  of which tasks' + constraints' compute", t_tc[warm])
+    line("  of which the solver itself", (t_sol - t_tc)[warm])
     line("total", total[warm])
     acts = n_act[warm]
     for a in sorted(set(acts.tolist())):
         sel = acts == a
         label = "stopped" if a < 0 else f"{a} saturated row(s)"
         line(f"total, {label} ({100 * sel.mean():.0f}%)", total[warm][sel])
+        line(f"  solver itself, {label}", (t_sol - t_tc)[warm][sel])
     # numpy calls of one solve (solver modules only; the tasks' and constraints' own calls and
     # in-place operators such as += are not counted).
     for want in (0, 1, 2):

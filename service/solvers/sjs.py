@@ -118,6 +118,7 @@ class SaturationLoop:
         self._JSMi = np.zeros((mm, n))  # J_sat M⁻¹ = (M⁻¹ J_satᵀ)ᵀ
         self._LS = np.zeros((mm, mm))  # Λ_sat of the block, grown by bordering
         self._tt = np.zeros(mm)
+        self._aa = np.zeros(mm)
         self._TT = np.zeros((mm, mm))
         self._rS = np.zeros(mm)
         self._fS = np.zeros(mm)
@@ -232,7 +233,8 @@ class SaturationLoop:
                 return False
             LS[0, 0] = 1.0 / alpha
         else:
-            a = np.dot(JS[1:], JSMi[0])
+            a = self._aa[i0 + 1 :]
+            np.dot(JS[1:], JSMi[0], out=a)
             t = self._tt[i0 + 1 :]
             np.dot(LS[1:, 1:], a, out=t)
             delta = alpha - float(np.dot(a, t))
@@ -240,7 +242,8 @@ class SaturationLoop:
                 return False
             t /= delta  # t <- t/δ; then t tᵀ/δ (old t) = δ t tᵀ (new t)
             TT = self._TT[i0 + 1 :, i0 + 1 :]
-            np.multiply.outer(t, t * delta, out=TT)
+            np.multiply.outer(t, t, out=TT)
+            TT *= delta
             LS[1:, 1:] += TT
             np.negative(t, out=LS[0, 1:])
             np.negative(t, out=LS[1:, 0])

@@ -119,7 +119,16 @@ def test_collinear_task_rows_sweep_algorithmic_singularity(
         taus.append(res.tau - snap.g)
         acc1.append(res.ddq[0])
     tau_a = np.array(taus)
+    # Without the smooth inversion the torque grows like 1/θ near the conflict.
+    plain = AugmentedProjectorSolver(
+        7,
+        [t1, t2, JointDamping(7)],
+        config=AugmentedConfig(singularity=SingularityConfig(sigma_min=1e-14, sigma_max=1e-13)),
+    )
+    t2.J = (math.cos(1e-3) * e0 + math.sin(1e-3) * e1)[None, :]
+    tau_plain = plain.solve(snap, 0.0, 1e-3, ZERO).tau - snap.g
+    assert np.abs(tau_plain).max() > 20 * np.abs(tau_a).max()
     # Task 1 is never disturbed (strict), whatever task 2 does near its singularity.
     np.testing.assert_allclose(acc1, 1.0, atol=1e-9)
-    assert np.abs(tau_a).max() < 200.0
+    assert np.abs(tau_a).max() < 10.0
     assert np.abs(np.diff(tau_a, axis=0)).max() < 5.0
