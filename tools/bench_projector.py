@@ -9,11 +9,12 @@ damping, 7 rows), constraints with 7 joint rows (joint limits) and 2 Cartesian r
 on the tcp). The real tasks and constraints are built from their configs; ``--doubles`` (or an
 import failure) uses the test doubles of ``tests/solvers/solver_doubles.py`` instead.
 
-States come from a closed-loop run (pinocchio ABA, 1 ms) in which the tcp is pulled through a
-wall and joint 4 towards its limit, so part of the cycles saturate rows. Timed per cycle:
-``RobotModel.update``, ``solver.solve`` (which runs the tasks' and constraints' ``compute``; these
-are also timed alone to give the solver's own share) and their sum; p50 and p99 [µs], for all cycles and split by the number of saturated rows. Also
-prints the number of numpy calls the solver's own code makes in one ``solve``.
+States come from a closed-loop run (pinocchio ABA, 1 ms, occasional pushes) in which the tcp is
+pulled through two walls and slides along them, so most cycles saturate rows. Timed per cycle:
+``RobotModel.update``, ``solver.solve`` (which runs the tasks' and constraints' ``compute``;
+these are also timed alone to give the solver's own share) and their sum; p50 and p99 [µs], for
+all cycles and split by the number of saturated rows. Also prints the number of numpy calls the
+solver's own code makes in one ``solve``.
 """
 
 from __future__ import annotations
