@@ -96,7 +96,7 @@ class AugmentedProjectorSolver(ProjectorSolver):
                 np.dot(J, N.T, out=lv.Jh)
             np.dot(lv.Jh, Mi, out=lv.JhMi)
             np.dot(lv.Jh, lv.JhMi.T, out=lv.Li)
-            f = self._task_force(lv, a)
+            f = self._task_force(lv, a, 1 if top else 0)
             exact = exact and lv.inv.regular
             np.dot(f, lv.JhMi, out=vn)
             a += vn

@@ -155,6 +155,7 @@ class ProjectorSolver(Solver):
         self._vn = np.zeros(n)
         self._vn2 = np.zeros(n)
         self._G = [np.zeros((k, k)) for k in range(self._rows.shape[0] + 1)]
+        self._joint_ok = False
         self.shortcut_used = False
         """True when the last `_hierarchy` call used the ``J = I`` shortcut for the last task."""
         self.sjs: SaturationLoop | None = (
@@ -195,6 +196,7 @@ class ProjectorSolver(Solver):
         diag.stopped = False
         for lv in self.levels:
             lv.terms = lv.task.compute(snap, t)
+        self._check_joint_shortcut(snap)
         Mi = snap.M_inv
         np.dot(Mi, snap.nu, out=self._a_nu)
         np.negative(self._a_nu, out=self._a_nu)
@@ -229,13 +231,19 @@ class ProjectorSolver(Solver):
         if ``σ_max tr(M) <= 1`` all of them are inverted exactly and the task's acceleration is
         the Euclidean projection of its residual on the null space of the levels above.
         """
-        if not (self.config.joint_shortcut and lv.joint and exact_above):
-            return False
-        if lv.inv.sigma_max * float(snap.M.trace()) > 1.0:
-            return False
-        return bool(np.equal(lv.terms.J, self._eye, out=lv.eq).all())
+        return exact_above and self._joint_ok
 
-    def _task_force(self, lv: _Level, a: FloatArray) -> FloatArray:
+    def _check_joint_shortcut(self, snap: ModelSnapshot) -> None:
+        """Per cycle: may the last level use the ``J = I`` closed form (if exact above)?"""
+        lv = self.levels[-1]
+        self._joint_ok = bool(
+            self.config.joint_shortcut
+            and lv.joint
+            and lv.inv.sigma_max * float(snap.M.trace()) <= 1.0
+            and np.equal(lv.terms.J, self._eye, out=lv.eq).all()
+        )
+
+    def _task_force(self, lv: _Level, a: FloatArray, slot: int = 0) -> FloatArray:
         """Task force ``f̂ = Λ̂ (ẍ - J̇ q̇ - J a)`` (OSC) or ``Λ̂ (ẍ_d - J̇ q̇ - J a) + K e + D ė`` (IWIS).
 
         Needs ``lv.Li`` (``Λ̂⁻¹``) filled; writes ``lv.L`` and returns ``lv.f``.
@@ -249,7 +257,7 @@ class ProjectorSolver(Solver):
         np.dot(terms.J, a, out=r)
         r += terms.dJdq
         np.subtract(terms.ddx, r, out=r)
-        lv.inv.inverse(lv.Li, lv.L)
+        lv.inv.inverse(lv.Li, lv.L, slot)
         if not lv.iwis:
             return np.dot(lv.L, r, out=lv.f)
         return self._iwis_force(lv)

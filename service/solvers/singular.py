@@ -66,8 +66,8 @@ class SmoothInverse:
 
     Regular matrices (every eigenvalue ``>= σ_max``) take a fast path: the plain inverse, accepted
     when ``1/‖A⁻¹‖_F >= σ_max`` (a lower bound of the smallest eigenvalue, since
-    ``‖A⁻¹‖₂ <= ‖A⁻¹‖_F``). Otherwise, and always right after a matrix that was not regular, the
-    eigen-decomposition of eq. 2.32 is used.
+    ``‖A⁻¹‖₂ <= ‖A⁻¹‖_F``). Otherwise, and always right after a matrix of the same call slot that
+    was not regular, the eigen-decomposition of eq. 2.32 is used.
 
     Args:
         k: Largest matrix size.
@@ -86,22 +86,27 @@ class SmoothInverse:
         """Smallest eigenvalue of the last matrix (a lower bound of it on the fast path)."""
         self.regular = True
         """True when the last matrix had every eigenvalue at or above ``σ_max`` (exact inverse)."""
+        self._hint = [True, True]  # per call slot: was the last matrix of that slot regular?
 
-    def inverse(self, A: FloatArray, out: FloatArray) -> FloatArray:
+    def inverse(self, A: FloatArray, out: FloatArray, slot: int = 0) -> FloatArray:
         """Write the regularised inverse ``U H(Σ) Σ⁻¹ Uᵀ`` of ``A`` into ``out``.
 
         Args:
             A: Symmetric positive semi-definite matrix, shape (m, m) with m <= k.
             out: Output buffer, shape (m, m).
+            slot: Call site (0 or 1) whose last outcome predicts whether the fast path is
+                worth trying (a hierarchy alternates between calls without and with a
+                saturation task above, whose matrices differ).
 
         Returns:
             ``out``.
         """
         smin, smax = self.sigma_min, self.sigma_max
-        if self.regular:  # the last matrix was regular: try the fast path first
+        if self._hint[slot]:  # the last matrix of this slot was regular: try the fast path
             Ai = _lapack.inv(A)
             fro2 = float(np.vdot(Ai, Ai))
             if fro2 * smax * smax <= 1.0:  # False for NaN (singular) too
+                self.regular = True
                 self.min_eig = 1.0 / math.sqrt(fro2)
                 np.copyto(out, Ai)
                 return out
@@ -109,7 +114,7 @@ class SmoothInverse:
         sig, U = _lapack.eigh(A)
         values = sig.tolist()
         self.min_eig = values[0]
-        self.regular = values[0] >= smax
+        self.regular = self._hint[slot] = values[0] >= smax
         scale = math.pi / (smax - smin)
         w = []
         for s in values:

@@ -37,6 +37,7 @@ from pydantic import Field
 from service.config.base import StrictModel
 from service.constraints.base import Constraint
 from service.model.snapshot import ModelSnapshot
+from service.solvers import _lapack
 
 if TYPE_CHECKING:
     from service.solvers.projector import ProjectorSolver
@@ -105,6 +106,7 @@ class SaturationLoop:
         self._mask = np.zeros(m)  # 0 free, -inf saturated
         self._qe = np.zeros(n)
         self._ddc0 = np.zeros(m)
+        self._drift = np.zeros(m)
         self.m_max = solver._mm
         mm = self.m_max
         self.sat_rows: list[int] = []
@@ -116,10 +118,9 @@ class SaturationLoop:
         self.dJS = np.zeros(mm)
         self.target = np.zeros(mm)
         self._JSMi = np.zeros((mm, n))  # J_sat M⁻¹ = (M⁻¹ J_satᵀ)ᵀ
-        self._LS = np.zeros((mm, mm))  # Λ_sat of the block, grown by bordering
-        self._tt = np.zeros(mm)
-        self._aa = np.zeros(mm)
-        self._TT = np.zeros((mm, mm))
+        self._A = [np.zeros((k, k)) for k in range(mm + 1)]  # J_sat M⁻¹ J_satᵀ per size
+        self.Lambda_sat = np.zeros((0, 0))
+        """``Λ_sat`` of the rows saturated in the last cycle (block order)."""
         self._rS = np.zeros(mm)
         self._fS = np.zeros(mm)
         self._X = np.zeros((mm, n))
@@ -138,9 +139,12 @@ class SaturationLoop:
         np.concatenate([r.dJdq for r in rows], out=self.dJc)
         np.concatenate([r.ddc_min for r in rows], out=self.lo)
         np.concatenate([r.ddc_max for r in rows], out=self.hi)
-        # Part of the prediction that does not change within the cycle: J_c M⁻¹ τ_ext + J̇_c q̇.
+        # Parts of the prediction that do not change within the cycle: J_c M⁻¹ τ_ext + J̇_c q̇,
+        # and with the drift, J_c M⁻¹ (τ_ext - ν) + J̇_c q̇ (what c̈ would be with τ = g).
         np.dot(self.Jc, self.solver._a_ext, out=self._ddc0)
         self._ddc0 += self.dJc
+        np.dot(self.Jc, self.solver._a_nu, out=self._drift)
+        self._drift += self._ddc0
 
     def _predict(self, masked: bool) -> tuple[int, float]:
         """Predicted ``c̈`` of the current solution; returns the worst free row and its violation."""
@@ -186,6 +190,7 @@ class SaturationLoop:
             self.JS[k] = self.Jc[j]
             self.dJS[k] = self.dJc[j]
             self.target[k] = self.hi[j] if self.ddc[j] > self.hi[j] else self.lo[j]
+            self._rS[k] = self.target[k] - self._drift[j]
             self._mask[j] = -math.inf
             self.sat_rows.append(j)
             diag.active[j] = 1.0
@@ -209,53 +214,32 @@ class SaturationLoop:
     def _saturation_level(self, snap: ModelSnapshot, m: int) -> bool:
         """Add the m-th saturated row (already in ``JS[mm - m]``) to the saturation task.
 
-        ``Λ_sat`` grows by bordering: with the new row ``j``, ``α = j M⁻¹ jᵀ``, the coupling
-        ``a = J_old M⁻¹ jᵀ``, ``t = Λ_old a`` and the Schur complement ``δ = α - aᵀ t``,
-
-            Λ_new = [[1/δ, -tᵀ/δ], [-t/δ, Λ_old + t tᵀ/δ]].
-
-        ``δ/α`` is the squared sine of the M⁻¹-angle between the new row and the span of the
-        saturated rows; below ``conflict_tolerance`` the rows have lost rank (conflict).
+        ``Λ_sat = (J_sat M⁻¹ J_satᵀ)⁻¹``. For the new row ``j`` (first of the block) with
+        ``α = j M⁻¹ jᵀ``, the first diagonal entry of ``Λ_sat`` is ``1/δ``, ``δ`` the Schur
+        complement of the rows saturated before; ``δ/α = 1/(α Λ_sat,00)`` is the squared sine
+        of the M⁻¹-angle between the new row and their span. Below ``conflict_tolerance`` the
+        rows have lost rank (conflict).
 
         Returns:
             False on a conflict (the solver's top state is then not updated).
         """
         s = self.solver
-        mm = self.m_max
-        i0 = mm - m
+        i0 = self.m_max - m
         JS = self.JS[i0:]
         JSMi = self._JSMi[i0:]
         np.dot(JS[0], snap.M_inv, out=JSMi[0])
-        alpha = float(np.dot(JSMi[0], JS[0]))
-        LS = self._LS[i0:, i0:]
-        if m == 1:
-            if not alpha > 1e-12:
-                return False
-            LS[0, 0] = 1.0 / alpha
-        else:
-            a = self._aa[i0 + 1 :]
-            np.dot(JS[1:], JSMi[0], out=a)
-            t = self._tt[i0 + 1 :]
-            np.dot(LS[1:, 1:], a, out=t)
-            delta = alpha - float(np.dot(a, t))
-            if not delta > self.config.conflict_tolerance * alpha:
-                return False
-            t /= delta  # t <- t/δ; then t tᵀ/δ (old t) = δ t tᵀ (new t)
-            TT = self._TT[i0 + 1 :, i0 + 1 :]
-            np.multiply.outer(t, t, out=TT)
-            TT *= delta
-            LS[1:, 1:] += TT
-            np.negative(t, out=LS[0, 1:])
-            np.negative(t, out=LS[1:, 0])
-            LS[0, 0] = 1.0 / delta
-        # f_sat = Λ (c̈_sat - J̇q̇ - J M⁻¹(τ_ext - ν)): the rows hold under the external torque.
-        r = self._rS[i0:]
-        np.add(s._a_nu, s._a_ext, out=self._qe)
-        np.dot(JS, self._qe, out=r)
-        r += self.dJS[i0:]
-        np.subtract(self.target[i0:], r, out=r)
+        A = self._A[m]
+        np.dot(JS, JSMi.T, out=A)
+        LS = _lapack.inv(A)
+        alpha, l00 = float(A[0, 0]), float(LS[0, 0])
+        # Written so that NaN (a singular block) fails the test.
+        if not (alpha > 1e-12 and alpha * l00 * self.config.conflict_tolerance < 1.0 and l00 > 0.0):
+            return False
+        self.Lambda_sat = LS
+        # f_sat = Λ (c̈_sat - J̇q̇ - J M⁻¹(τ_ext - ν)) (residuals set when the rows saturated):
+        # the rows hold whatever the external torque.
         f = self._fS[i0:]
-        np.dot(LS, r, out=f)
+        np.dot(LS, self._rS[i0:], out=f)
         np.dot(f, JS, out=s._tau0)
         np.dot(f, JSMi, out=s._a0)
         s._a0 += s._a_nu
