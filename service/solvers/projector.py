@@ -251,6 +251,7 @@ class ProjectorSolver(Solver):
         Args:
             lv: The level.
             a: Joint acceleration that the torques above produce, including ``-M⁻¹ν``.
+            slot: Call slot of the smooth inversion (0 without, 1 with a saturation task above).
         """
         terms = lv.terms
         r = lv.r
