@@ -263,3 +263,38 @@ def test_joint_shortcut_equals_eigen_decomposition(
             assert used >= 6  # the shortcut was taken
         elif stack == "pos+damping" and cls is AugmentedProjectorSolver:
             assert used_top >= 1  # ... also below a saturation task
+
+
+def test_iwis_task_below_a_task_uses_the_rank_deficient_inertia(
+    model: RobotModel, rng: np.random.Generator
+) -> None:
+    """An IWIS joint task below a Cartesian task: Λ̂ is singular (psd damping path); the
+    higher task stays exact and the joint task's force is Λ̂ (ẍ_d - J̇q̇ - J a) + K e + D ė."""
+    from solver_doubles import FrameTask as FT
+
+    class IwisJoint(FT):
+        def compute(self, snap: Any, t: float) -> Any:
+            self._J[:] = np.eye(7)
+            self._dJdq[:] = 0.0
+            self._ddx[:] = 0.0
+            self._e[:] = 0.1 - snap.q
+            self._de[:] = -snap.dq
+            self._K[:] = 20.0
+            self._D[:] = 0.7
+            return self._terms
+
+    t1 = FrameTask("tcp", "tcp", [0, 1, 2], 7)
+    t1.ddx = np.array([0.5, -0.2, 0.1])
+    t2 = IwisJoint("posture", "tcp", list(range(7)), 7, kind=ImpedanceKind.IWIS)
+    solver = exact(AugmentedProjectorSolver, [t1, t2])
+    q, dq = random_state(model, rng)
+    snap = model.update(q, dq)
+    tau = solver.solve(snap, 0.0, 1e-3, ZERO).tau.copy()
+    assert not solver.levels[1].inv.regular
+    np.testing.assert_allclose(task_acc(model, t1, q, dq, tau), t1.ddx, atol=1e-9)
+    lv = solver.levels[1]
+    D = psd_damping(lv.L, np.full(7, 20.0), np.full(7, 0.7), np.zeros((7, 7)))
+    f = lv.L @ lv.r + np.full(7, 20.0) * (0.1 - q) + D @ (-dq)
+    np.testing.assert_allclose(lv.f, f, atol=1e-9)
+    N2 = solver.projector(1)
+    np.testing.assert_allclose(tau - snap.g - solver.levels[0].Jh.T @ solver.levels[0].f, N2 @ f, atol=1e-8)
