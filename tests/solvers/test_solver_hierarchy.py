@@ -270,9 +270,7 @@ def test_iwis_task_below_a_task_uses_the_rank_deficient_inertia(
 ) -> None:
     """An IWIS joint task below a Cartesian task: Λ̂ is singular (psd damping path); the
     higher task stays exact and the joint task's force is Λ̂ (ẍ_d - J̇q̇ - J a) + K e + D ė."""
-    from solver_doubles import FrameTask as FT
-
-    class IwisJoint(FT):
+    class IwisJoint(FrameTask):
         def compute(self, snap: Any, t: float) -> Any:
             self._J[:] = np.eye(7)
             self._dJdq[:] = 0.0
