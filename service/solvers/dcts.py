@@ -1,0 +1,235 @@
+"""DCTS: the dynamically-consistent constrained task hierarchy solver (thesis ch. 6.1).
+
+Derivation (full text, with the printed slips, in ``docs/dcts.md``). With the command
+acceleration ``q̈_τ = M⁻¹(τ - ν - g)`` (dynamics ``M q̈ + ν + g = τ + τ_ext`` give the real
+acceleration ``q̈ = q̈_τ + M⁻¹ τ_ext``) the control torque on top of gravity compensation is
+``τ - g = M q̈_τ + ν``, and Gauss's "acceleration energy" of eq. 6.3 is
+
+    (τ - g)ᵀ M⁻¹ (τ - g) = q̈_τᵀ M q̈_τ + 2 νᵀ q̈_τ + const.
+
+DCTS solves, over ``x = [q̈_τ; s₁ … s_p]``,
+
+    min   γ (q̈_τᵀ M q̈_τ + 2 νᵀ q̈_τ) + Σᵢ wᵢ (1 - sᵢ)² + ρᵢ (1 - sᵢ)        (eq. 6.4a / 6.5a)
+    s.t.  Uᵢᵀ (Jᵢ q̈_τ - sᵢ ẍᵢ) = -Uᵢᵀ (J̇ᵢ q̇ + δᵢ)        i = 1..p        (eq. 6.4e / 6.5e)
+          τ_min - ν - g <= M q̈_τ <= τ_max - ν - g                          (eq. 6.4c)
+          c̈_min - J̇_c q̇ - J_c M⁻¹τ_ext <= J_c q̈_τ <= c̈_max - J̇_c q̇ - J_c M⁻¹τ_ext   (eq. 6.4d)
+          s_min <= sᵢ <= 1
+
+with ``δᵢ = Jᵢ M⁻¹ τ_ext`` when ``external_torque_in_tasks`` (eq. 6.4e as printed), else 0, and
+``γ`` (``energy_scale``) a constant that keeps the multipliers of the penalties near the
+solver's absolute tolerance.
+``Uᵢ`` spans the directions task ``i`` keeps in the null space of the tasks above: the
+non-singular eigenvectors of ``Λ̂ᵢ⁻¹ = Ĵᵢ M⁻¹ Ĵᵢᵀ`` with the augmented projected Jacobian
+``Ĵᵢ = Jᵢ Nᵢ`` (eq. 2.26-2.30). When the stacked Jacobian has full row rank every ``Uᵢ = I`` and
+no projector needs computing. Without inequalities and with ``sᵢ = 1`` the minimiser is exactly the
+torque of Algorithm 1 (the augmented-projector OSC): that torque satisfies every equality and
+lies in the span of the stacked ``Jᵢᵀ Uᵢ``, which makes it the unique minimiser of the Gauss
+objective on that affine set. A last task of dimension ``nv`` (a joint-space task such as joint
+damping, ``J = I``) cannot be an equality (it would leave no freedom to the constraints); Algorithm 1
+realises it in the least-squares sense of its own coordinates within the null space of the tasks
+above, so DCTS uses the objective ``γ ‖J_k q̈_τ - r_k‖²`` instead of the Gauss term, which again
+reproduces Algorithm 1 exactly when nothing is active.
+
+The scaling factors follow [FL13]: ``sᵢ`` scales only the commanded acceleration, so the real
+task acceleration ``Jᵢ q̈ + J̇ᵢ q̇`` is ``sᵢ ẍᵢ`` (``+ Jᵢ M⁻¹ τ_ext`` when the push is not
+compensated): the direction is kept. ``wᵢ (1 - sᵢ)²`` is eq. 6.5a's term; the linear term makes
+the penalty exact, so ``sᵢ = 1`` exactly whenever the task is feasible (a quadratic penalty alone
+always trades a little ``sᵢ`` for torque): ``ρᵢ`` must exceed the sensitivity of the scaled
+objective to ``sᵢ``, ``γ · 2 ẍᵢᵀ Λ̂ᵢ ẍᵢ`` at most. Higher priority means larger weights,
+``w₁ ≫ w₂ ≫ …`` (the printed "``wᵢ ≫ wᵢ₋₁``" inverts the index order); as the thesis notes,
+finite weights give a strict order only as long as the task forces ``Λᵢ ẍᵢ`` of the levels do
+not differ by more than the weight ratio.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from service.constraints.base import Constraint
+from service.errors import ConfigError
+from service.model.snapshot import FloatArray, ModelSnapshot
+from service.solvers.qp_common import AugmentedProjectors, DenseQP, ProxQPSettings, QPOptions, QPSolverBase
+from service.solvers.singular import SingularityConfig
+from service.tasks.base import Task
+
+
+class DCTSConfig(QPOptions):
+    """Configuration of `DCTSSolver` (``kind: dcts``).
+
+    Attributes:
+        kind: ``dcts``.
+        energy_scale: ``γ``, the factor of the acceleration energy in the objective [1/(kg m²/s⁴)].
+        scaling_weight: Quadratic weight ``w`` of ``(1 - s)²`` for the lowest-priority task (eq. 6.5a).
+        scaling_penalty: Linear exact-penalty weight ``ρ`` of ``(1 - s)`` for the lowest-priority
+            task; ``s = 1`` is exact when feasible as long as ``ρ > γ · 2 ẍᵀ Λ ẍ`` (the default
+            covers ``ẍᵀ Λ ẍ`` up to 5e6, e.g. 300 m/s² on a 50 kg task inertia).
+        scaling_ratio: ``wᵢ / wᵢ₊₁`` and ``ρᵢ / ρᵢ₊₁`` between consecutive priorities (> 1); the
+            largest penalty ``ρ · ratio^(p-1)`` should stay below about ``1e7`` for the default
+            tolerance ``qp.eps_abs = 1e-9``.
+        scaling_min: Lower bound of every ``sᵢ``; omitted: unbounded (at acceleration level a
+            limit may need ``s < 0``, a deceleration of the task).
+        rank_threshold: Eigenvalues of ``Λ̂ᵢ⁻¹`` at or below it count as lost directions
+            [1/kg, 1/(kg m²)].
+        singularity: Smooth inversion of the projected inertia for IWIS tasks (eq. 2.36-2.38).
+        qp: ProxSuite settings; the default absolute tolerance is 1e-10 here, for the torque to
+            match the projector solution to better than 1e-6 despite ``γ``.
+    """
+
+    kind: Literal["dcts"] = "dcts"
+    energy_scale: float = Field(default=1e-3, gt=0.0)
+    scaling_weight: float = Field(default=1.0, gt=0.0)
+    scaling_penalty: float = Field(default=1e4, gt=0.0)
+    scaling_ratio: float = Field(default=10.0, gt=1.0)
+    scaling_min: float | None = None
+    rank_threshold: float = Field(default=1e-3, gt=0.0)
+    singularity: SingularityConfig = Field(default_factory=SingularityConfig)
+    qp: ProxQPSettings = Field(default_factory=lambda: ProxQPSettings(eps_abs=1e-10))
+
+
+class DCTSSolver(QPSolverBase):
+    """DCTS, single task (eq. 6.4) or multi-task with augmented projectors (eq. 6.5).
+
+    Args:
+        nv: Number of joints.
+        tasks: Task stack, highest priority first; a task with ``dim == nv`` may only be last.
+        constraints: Constraint stack (all above the tasks).
+        config: Options.
+
+    Attributes:
+        scaling: The scaling factors ``sᵢ`` of the operational tasks (also in ``diag.scaling``).
+        rank_loss: True when a task lost a direction (conflict or singularity) in the last cycle.
+
+    Raises:
+        ConfigError: If a joint-space task is not the last task.
+    """
+
+    name = "dcts"
+
+    def __init__(
+        self,
+        nv: int,
+        tasks: Sequence[Task],
+        constraints: Sequence[Constraint] = (),
+        *,
+        config: DCTSConfig | None = None,
+    ) -> None:
+        cfg = config if config is not None else DCTSConfig()
+        super().__init__(nv, tasks, constraints, cfg, cfg.singularity)
+        self.config = cfg
+        tb = self.task_rows
+        k = len(self.tasks)
+        for i, js in enumerate(tb.joint_space[:-1]):
+            if js:
+                raise ConfigError(
+                    f"dcts: task {self.tasks[i].name!r} spans the joint space (dim {nv}); only the "
+                    "last task may"
+                )
+        self.joint_objective = tb.joint_space[-1]
+        if self.joint_objective and tb.iwis[-1]:
+            raise ConfigError(f"dcts: the joint-space task {self.tasks[-1].name!r} must be OSC, not IWIS")
+        self.op = [i for i in range(k) if not (self.joint_objective and i == k - 1)]
+        p = len(self.op)
+        self.p = p
+        self.m_eq = sum(self.tasks[i].dim for i in self.op)
+        n, m = nv, self.rows.m
+        self.qp = DenseQP(n + p, self.m_eq, n + m + p, cfg.qp, "dcts")
+        expo = np.arange(p - 1, -1, -1, dtype=float)
+        self.w = cfg.scaling_weight * cfg.scaling_ratio**expo
+        self.rho = cfg.scaling_penalty * cfg.scaling_ratio**expo
+        self.projectors = AugmentedProjectors(n, [self.tasks[i].dim for i in self.op], cfg.rank_threshold)
+        self.scaling = np.ones(p)
+        self.rank_loss = False
+        self._Jop = np.zeros((self.m_eq, n))
+        self._Hq = np.zeros((n, n))
+        self._gq = np.zeros(n)
+        self._MiJT = np.zeros((n, self.m_eq))
+        self._G = np.zeros((self.m_eq, self.m_eq))
+        self._eq_slices = []
+        off = 0
+        for i in self.op:
+            self._eq_slices.append(slice(off, off + self.tasks[i].dim))
+            off += self.tasks[i].dim
+        qp = self.qp
+        # Constant parts: the s rows of the inequalities and the s block of the objective.
+        s_lo = -math.inf if cfg.scaling_min is None else cfg.scaling_min
+        for j in range(p):
+            qp.C[n + m + j, n + j] = 1.0
+            qp.l[n + m + j] = s_lo
+            qp.u[n + m + j] = 1.0
+            qp.H[n + j, n + j] = 2.0 * self.w[j]
+            qp.g[n + j] = -2.0 * self.w[j] - self.rho[j]
+
+    def _full_rank(self, snap: ModelSnapshot) -> bool:
+        """True when the stacked operational Jacobian keeps every direction (all ``Uᵢ = I``).
+
+        The smallest eigenvalue of a Schur complement of ``J M⁻¹ Jᵀ`` is at least the smallest
+        eigenvalue of the whole matrix, so this bounds every projected ``Λ̂ᵢ⁻¹`` from below.
+        """
+        if self.m_eq > self.nv:
+            return False
+        tb = self.task_rows
+        for i, sl in zip(self.op, self._eq_slices, strict=True):
+            self._Jop[sl] = tb.J[tb.slices[i]]
+        np.dot(snap.M_inv, self._Jop.T, out=self._MiJT)
+        np.dot(self._Jop, self._MiJT, out=self._G)
+        return bool(np.linalg.eigvalsh(self._G)[0] > self.config.rank_threshold)
+
+    def _solve_qp(self, snap: ModelSnapshot, t: float, dt: float) -> FloatArray:
+        cfg = self.config
+        tb = self.task_rows
+        tb.update(snap, t, self.a_ext, cfg.external_torque_in_tasks, resolve_iwis=False)
+        n, p = self.nv, self.p
+        qp = self.qp
+        A, b = qp.A, qp.b
+        general = tb.any_iwis or not self._full_rank(snap)
+        self.rank_loss = False
+        if general:
+            proj = self.projectors
+            proj.update([tb.J[tb.slices[i]] for i in self.op], snap.M_inv)
+            self.rank_loss = proj.rank_loss
+            for j, i in enumerate(self.op):
+                if tb.iwis[i]:
+                    tb.iwis_acceleration(i, proj.G[j])
+            np.subtract(tb.ddx, tb.drift, out=tb.target)
+        A[:, n:] = 0.0
+        for j, (i, sl) in enumerate(zip(self.op, self._eq_slices, strict=True)):
+            ts = tb.slices[i]
+            if general and not self.projectors.keep[j].all():
+                V = self.projectors.V[j] * self.projectors.keep[j]  # dropped directions -> 0 = 0
+                A[sl, :n] = V.T @ tb.J[ts]
+                A[sl, n + j] = -(V.T @ tb.ddx[ts])
+                b[sl] = -(V.T @ tb.drift[ts])
+            else:
+                A[sl, :n] = tb.J[ts]
+                A[sl, n + j] = -tb.ddx[ts]
+                np.negative(tb.drift[ts], out=b[sl])
+        H, g = qp.H, qp.g
+        Hq, gq = self._Hq, self._gq
+        gam = cfg.energy_scale
+        if self.joint_objective:
+            ts = tb.slices[-1]
+            Jk = tb.J[ts]
+            np.dot(Jk.T, Jk, out=Hq)
+            Hq *= 2.0 * gam
+            np.dot(Jk.T, tb.target[ts], out=gq)
+            gq *= -2.0 * gam
+        else:
+            np.multiply(snap.M, 2.0 * gam, out=Hq)
+            np.multiply(snap.nu, 2.0 * gam, out=gq)
+        H[:n, :n] = Hq
+        g[:n] = gq
+        self._fill_inequalities(qp, None, snap.M)
+        x = qp.solve()
+        self.qp_us += qp.solve_us
+        self.result.diag.iterations += qp.iterations
+        np.copyto(self.scaling, x[n : n + p])
+        sc = self.result.diag.scaling
+        sc[:] = 1.0
+        for j, i in enumerate(self.op):
+            sc[i] = x[n + j]
+        return x[:n]
