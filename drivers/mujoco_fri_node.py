@@ -9,8 +9,8 @@ from it and runs the FRI session), steps the physics and publishes ground truth 
 Timing modes:
 
 - ``realtime``: the driver is the clock. Cycle k starts at ``t0 + k·dt`` on the wall clock; the
-  command is awaited until ``reply_window·dt`` after the start; a later one arrives in the next
-  cycle and counts as late. An overrun of more than a few periods re-synchronises the clock
+  command is awaited until ``reply_window·dt`` after the state's publication; a later one arrives
+  in the next cycle and counts as late. An overrun of more than a few periods re-synchronises the clock
   (counted).
 - ``lockstep``: the driver publishes cycle k and steps only when the command for k arrived
   (re-sending the state if the controller seems to have missed it), so the run is deterministic
@@ -209,6 +209,7 @@ class DriverNode:
         self._last_msg: MonitoringMessage | None = None
         self._cmd_tau = np.zeros(self.robot.n)
         self._got = False
+        self._latency_us = 0.0
 
     # ------------------------------------------------------------------ status
 
@@ -348,7 +349,7 @@ class DriverNode:
             if lockstep:
                 got = self._await_lockstep(stop, msg, payload, t_pub, state_pub, inbox, presence, watch)
             else:
-                got = self._await(msg, t_pub, tick + window, inbox)
+                got = self._await(msg, t_pub, t_pub + window, inbox)
             if not got:
                 c.missed += 1
             self._got = got
@@ -397,7 +398,8 @@ class DriverNode:
         self._client_seen = True
         if cmd.seq == msg.seq:
             latency = t_arr - t_pub
-            self.latency.add(latency * 1e6)
+            self._latency_us = latency * 1e6
+            self.latency.add(self._latency_us)
             if self.robot.command(cmd, latency=0.0 if lockstep else latency):
                 self.counters.replies += 1
                 np.copyto(self._cmd_tau, cmd.torque)
@@ -409,8 +411,9 @@ class DriverNode:
 
     def _await(self, msg: MonitoringMessage, t_pub: float, deadline: float, inbox: Inbox) -> bool:
         """Realtime: take commands until the one for ``msg`` or the deadline."""
+        spin = self.cell.timing.spin
         while True:
-            s = inbox.recv(deadline)
+            s = inbox.recv(deadline, spin=spin)
             if s is None:
                 return False
             if self._take(msg, s, t_pub, lockstep=False):
@@ -457,6 +460,7 @@ class DriverNode:
         rec.put(row, "quality", float(msg.quality))
         rec.put(row, "safety_state", float(self.robot.safety_state))
         rec.put(row, "replied", float(self._got))
+        rec.put(row, "latency_us", self._latency_us if self._got else np.nan)
         rec.put(row, "wall_time", time.perf_counter())
 
     def _brake_to_rest(self, reason: str, max_time: float = 5.0) -> None:

@@ -133,16 +133,23 @@ class PeerWatch:
         self.last_beat: Beat | None = None
         self.last_beat_at = -float("inf")
         self._token_at = -float("inf")
+        self._token_lost_at = -float("inf")
         self.state = PeerState.UNKNOWN
         self.restarts = 0
 
     def update(self, now: float | None = None) -> PeerState:
-        """Drain the received beats and token changes; returns the (possibly new) state."""
+        """Drain the received beats and token changes; returns the (possibly new) state.
+
+        A dropped token (the peer's session closed or its link died) makes the peer GONE at
+        once; a fresh heartbeat after that (a restarted peer) makes it ALIVE again.
+        """
         now = time.perf_counter() if now is None else now
         while (s := self._live.try_recv()) is not None:
             present = s.kind == zenoh.SampleKind.PUT
             if present and not self.token:
                 self._token_at = now
+            if not present and self.token:
+                self._token_lost_at = now
             self.token = present
         while (s := self._hb.try_recv()) is not None:
             try:
@@ -156,7 +163,9 @@ class PeerWatch:
             self.last_beat = beat
             self.last_beat_at = now
         fresh = now - self.last_beat_at <= self.timeout
-        if fresh:
+        if not self.token and self._token_lost_at >= self.last_beat_at:
+            self.state = PeerState.GONE
+        elif fresh:
             self.state = PeerState.ALIVE
         elif self.token:
             # a token without beats yet: give a starting process one timeout to beat

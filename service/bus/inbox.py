@@ -60,8 +60,14 @@ class Inbox:
             if s is None or not self._is_wake(s):
                 return s
 
-    def recv(self, deadline: float) -> zenoh.Sample | None:
+    def recv(self, deadline: float, *, spin: float = 0.0) -> zenoh.Sample | None:
         """Wait for the next sample until ``deadline`` (``time.perf_counter()`` [s]).
+
+        Args:
+            deadline: When to give up.
+            spin: Poll (yielding the CPU between polls) for up to this long [s] before blocking.
+                Spinning avoids the wake-up latency of a sleeping thread, at the price of a busy
+                CPU; use it only with a CPU per process.
 
         Returns:
             The sample, or None if the deadline passed first. A signal handler runs within
@@ -70,6 +76,15 @@ class Inbox:
         s = self.poll()
         if s is not None or time.perf_counter() >= deadline:
             return s
+        if spin > 0.0:
+            end = min(deadline, time.perf_counter() + spin)
+            while time.perf_counter() < end:
+                s = self.poll()
+                if s is not None:
+                    return s
+                os.sched_yield()
+            if time.perf_counter() >= deadline:
+                return None
         with self._cv:
             self._deadline = deadline
             if deadline < self._target:
@@ -85,18 +100,19 @@ class Inbox:
             with self._cv:
                 self._deadline = math.inf
 
-    def recv_newest(self, deadline: float) -> tuple[zenoh.Sample | None, int]:
-        """Like `recv`, then drain what else is queued; returns the newest and how many were skipped."""
-        s = self.recv(deadline)
-        skipped = 0
+    def recv_batch(self, deadline: float, *, spin: float = 0.0) -> list[zenoh.Sample]:
+        """Like `recv`, then drain what else is queued.
+
+        Returns:
+            Every received sample, oldest first; empty if the deadline passed.
+        """
+        s = self.recv(deadline, spin=spin)
         if s is None:
-            return None, 0
-        while True:
-            nxt = self.poll()
-            if nxt is None:
-                return s, skipped
-            s = nxt
-            skipped += 1
+            return []
+        out = [s]
+        while (nxt := self.poll()) is not None:
+            out.append(nxt)
+        return out
 
     def _run(self) -> None:
         with self._cv:

@@ -67,6 +67,10 @@ class TimingConfig(StrictModel):
         heartbeat_timeout: Heartbeat age beyond which a peer counts as stalled [s].
         late_reply: Controller: a reply taking longer than this fraction of the period from the
             state's arrival counts as a late cycle.
+        spin: Realtime: driver and controller poll for the next message for up to this long [s]
+            (yielding the CPU between polls) before they block. Spinning avoids the wake-up
+            latency of a sleeping thread (large on virtual machines) but keeps a CPU busy: use
+            it with the processes pinned to CPUs of their own. 0: always block.
     """
 
     mode: Mode = "realtime"
@@ -76,6 +80,7 @@ class TimingConfig(StrictModel):
     heartbeat_period: float = Field(default=0.02, gt=0)
     heartbeat_timeout: float = Field(default=0.25, gt=0)
     late_reply: float = Field(default=0.5, gt=0, le=1)
+    spin: float = Field(default=0.0, ge=0, le=0.01)
 
     @model_validator(mode="after")
     def _heartbeat(self) -> TimingConfig:

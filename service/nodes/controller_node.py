@@ -217,27 +217,23 @@ class ControllerNode:
         rid = self.setup.id
         n = self.ctrl.model.nv
         diag_every = self.setup.entry.diag_every
+        spin = timing.spin if self.mode == "realtime" else 0.0
         next_house = 0.0
         while not stop:
-            sample, _older = inbox.recv_newest(time.perf_counter() + _HOUSEKEEPING)
+            batch = inbox.recv_batch(time.perf_counter() + _HOUSEKEEPING, spin=spin)
             t_arr = time.perf_counter()
             if t_arr >= next_house:
                 next_house = t_arr + _HOUSEKEEPING
                 presence.tick(t_arr)
                 self._driver = watch.update(t_arr)
-            if sample is None:
+            if not batch:
                 silent = t_arr - self.last_at > timing.stale_timeout
                 if silent and not self.stale and self.last_seq is not None:
                     self._go_stale(t_arr, diag_pub)
                 continue
-            try:
-                msg = decode_monitoring(sample.payload.to_bytes(), n=n, robot_id=rid)
-            except DecodeError as err:
-                self.stats.reject(err)
-                if sum(self.stats.rejected.values()) <= 10:
-                    log.warning("state rejected: %s", err)
+            msg = self._newest_valid(batch, n, rid)
+            if msg is None:
                 continue
-            self.stats.accepted += 1
             if msg.seq == self.last_seq and self._last_cmd is not None:
                 self.duplicates += 1
                 cmd_pub.put(self._last_cmd)
@@ -264,6 +260,20 @@ class ControllerNode:
                 self.late += 1
             if self.cycles % diag_every == 0:
                 diag_pub.put(self._encode_diag(msg, cmd, reply_us, DiagFlags(0)))
+
+    def _newest_valid(self, batch: list[Any], n: int, rid: int) -> MonitoringMessage | None:
+        """Decode from the newest sample back to the first valid one; count the rejected ones."""
+        for sample in reversed(batch):
+            try:
+                msg = decode_monitoring(sample.payload.to_bytes(), n=n, robot_id=rid)
+            except DecodeError as err:
+                self.stats.reject(err)
+                if sum(self.stats.rejected.values()) <= 10:
+                    log.warning("state rejected: %s", err)
+                continue
+            self.stats.accepted += 1
+            return msg
+        return None
 
     def _resync(self, msg: MonitoringMessage) -> None:
         """Handle restarts, gaps and resumption before stepping on ``msg``.

@@ -103,15 +103,15 @@ def test_inbox_keeps_real_samples_and_skips_its_wakes():
             inbox.close()
 
 
-def test_inbox_recv_newest_skips_older():
+def test_inbox_recv_batch_returns_everything_queued_in_order():
     with session() as s:
         inbox = Inbox(s, "t/z", capacity=8)
         pub = s.declare_publisher("t/z")
         try:
             for i in range(3):
                 pub.put(bytes([i]))
-            smp, skipped = inbox.recv_newest(time.perf_counter() + 0.5)
-            assert smp is not None and smp.payload.to_bytes() == bytes([2])
-            assert skipped == 2
+            batch = inbox.recv_batch(time.perf_counter() + 0.5)
+            assert [b.payload.to_bytes() for b in batch] == [bytes([i]) for i in range(3)]
+            assert inbox.recv_batch(time.perf_counter() + 0.01) == []
         finally:
             inbox.close()

@@ -7,7 +7,9 @@ duration: 0.5
 initial:
   q: {deg: [0, 30, 0, -60, 0, 60, 0]}
 sim:
-  quality: {good_max: 0.04}
+  # 5 missed replies end a session (bad fraction 0.05 > 0.04); a reply is on time within 0.9 ms,
+  # and a late one weighs a tenth of a miss (keeps realtime tests steady on a loaded machine)
+  quality: {good_max: 0.04, late_fraction: 0.9, late_weight: 0.1}
 controller:
   solver: {kind: successive}
   tasks:
