@@ -45,12 +45,15 @@ class BusConfig(StrictModel):
     @field_validator("listen", "connect")
     @classmethod
     def _endpoints(cls, value: list[str]) -> list[str]:
-        for ep in value:
-            if not _ENDPOINT.match(ep):
-                raise ValueError(
-                    f"endpoint {ep!r}: expected '<protocol>/<address>', e.g. 'tcp/127.0.0.1:7447'"
-                )
-        return value
+        return check_endpoints(value)
+
+
+def check_endpoints(value: list[str]) -> list[str]:
+    """Return ``value`` if every entry looks like a Zenoh endpoint, else raise ValueError."""
+    for ep in value:
+        if not _ENDPOINT.match(ep):
+            raise ValueError(f"endpoint {ep!r}: expected '<protocol>/<address>', e.g. 'tcp/127.0.0.1:7447'")
+    return value
 
 
 def zenoh_config(cfg: BusConfig) -> zenoh.Config:

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, Literal
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from service.bus.keys import NAME, RobotKeys
-from service.bus.session import BusConfig
+from service.bus.session import BusConfig, check_endpoints
 from service.config.base import StrictModel, load_yaml_model
 from service.errors import ConfigError
 
@@ -42,6 +42,11 @@ class ProcessConfig(StrictModel):
     listen: list[str] = Field(default_factory=list)
     connect: list[str] | None = None
     cpu: list[int] | None = None
+
+    @field_validator("listen", "connect")
+    @classmethod
+    def _endpoints(cls, value: list[str] | None) -> list[str] | None:
+        return None if value is None else check_endpoints(value)
 
     @field_validator("cpu")
     @classmethod
