@@ -1,0 +1,538 @@
+"""Minimum distances and nearest points of a robot cell's collision shapes (python-fcl).
+
+A `CollisionScene` holds every robot's link capsules (placed at the robot's base in the cell) and
+the static obstacles, and a fixed list of pairs. Its FCL objects are built once; each cycle
+`CollisionScene.update` takes one `ModelSnapshot` per robot, moves the capsules, and computes:
+
+1. **Placement**: capsule segment ends ``p_w = p_b + R_b (p + R a)`` for all capsules of a robot
+   in a few array operations (base ``(R_b, p_b)``, link frame ``(R, p)`` of the snapshot).
+2. **Broad phase** (``broad_phase: true``): a lower bound of every pair's distance from bounding
+   spheres (centre: segment midpoint or box centre; radius: half length + radius, or the half
+   diagonal), ``‖c_i - c_j‖ - r_i - r_j``. Pairs whose bound exceeds ``cutoff`` are out of range
+   and cost nothing more; only the capsules of the remaining pairs get their FCL transform.
+3. **Narrow phase**: capsule-capsule and capsule-sphere pairs (a sphere is an FCL capsule of length
+   0) call ``fcl.distance``, whose capsule-capsule routine is exact and signed (checked against an
+   independent segment-segment solution in ``tests/geometry``). Capsule-box pairs do not use FCL:
+   python-fcl 0.7 runs GJK/EPA for them, measured here off by up to 2e-5 m in distance, 1.5 mm in
+   the nearest points and 5 cm in penetration depth on random poses; they use the exact
+   segment-box minimisation of `service.constraints.analytic_obstacles` instead.
+
+The broad phase never changes a result: a pair farther than ``cutoff`` is out of range (``None``)
+with or without it.
+
+**Signed distance.** Apart: ``d = ‖x_o - x_r‖``. Penetrating: ``d < 0`` is minus the depth (for
+capsules the segment distance minus both radii); then ``x_r`` is the robot's surface point inside
+the obstacle and ``x_o`` the obstacle's surface point inside the robot, so ``x_o - x_r`` points
+from the obstacle into the robot (the obstacle constraint flips it, `CriticalPoint`). Crossing
+segment axes (distance ``-r_1 - r_2``) have no defined direction; FCL then picks one.
+
+**Obstacle point velocity.** On another robot (or the robot itself, self-collision): the twist of
+the link frame from that robot's snapshot (``J q̇``, LOCAL_WORLD_ALIGNED), ``v = v_o + ω × r`` with
+``r`` from the frame origin to the point. Moving obstacles without encoders: finite differences
+of the poses given to `CollisionScene.set_obstacle_pose`. Fixed obstacles: zero.
+
+**Frames.** Critical points of a robot are returned in that robot's base frame (the frame of its
+model's Jacobians); `CollisionScene.world_points` gives the cell-frame points of the last cycle.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import fcl
+import numpy as np
+import pinocchio as pin
+from pydantic import Field, ValidationInfo, field_validator, model_validator
+
+from geometry.shapes import (
+    LinkCapsule,
+    ObstacleShape,
+    RobotShapes,
+    StaticObstacleConfig,
+    load_robot_shapes,
+    obstacle_shape,
+)
+from service.config.base import AngleList, StrictModel
+from service.constraints.analytic_obstacles import _segment_box_nearest, box_nearest, rpy_matrix
+from service.constraints.critical_point import CriticalPoint
+from service.errors import ConfigError, PhriError
+from service.model.snapshot import FloatArray, ModelSnapshot
+
+
+def _axis_quaternions(ends: FloatArray, out: FloatArray) -> None:
+    """Unit quaternions ``(w, x, y, z)`` turning z onto each segment's axis (FCL's capsule axis).
+
+    Args:
+        ends: Segment ends, shape (n, 2, 3); a point segment keeps the identity.
+        out: Quaternions, shape (n, 4), written in place.
+    """
+    axis = ends[:, 1] - ends[:, 0]
+    length = np.sqrt(np.einsum("ij,ij->i", axis, axis))
+    u = axis / np.where(length > 0.0, length, 1.0)[:, None]
+    u[length <= 0.0] = (0.0, 0.0, 1.0)
+    # Half-way between z and u: q ∝ (1 + z·u, z × u); u = -z turns about x.
+    out[:, 0] = 1.0 + u[:, 2]
+    out[:, 1] = -u[:, 1]
+    out[:, 2] = u[:, 0]
+    out[:, 3] = 0.0
+    out[out[:, 0] < 1e-9] = (0.0, 1.0, 0.0, 0.0)
+    out /= np.sqrt(np.einsum("ij,ij->i", out, out))[:, None]
+
+
+class SceneRobotConfig(StrictModel):
+    """One robot of the collision scene.
+
+    Attributes:
+        name: Robot name (no ``/`` or ``.``).
+        urdf: URDF with the link capsules (relative paths resolve against the YAML's folder).
+        base_position: Base origin in the cell frame [m].
+        base_rpy: Base orientation in the cell frame, roll, pitch, yaw [rad].
+        avoid: Names of the obstacles and robots whose shapes this robot keeps away from (one row
+            per own capsule and their shape); default all obstacles and all other robots; ``[]``
+            for a robot that only is an obstacle.
+        self_collision: Add rows between own capsules whose links are more than
+            ``self_adjacent`` movable joints apart.
+        self_adjacent: Own links at most this many movable joints apart are never paired.
+        exclude: ``[capsule, obstacle]`` rows to leave out, the obstacle named as in the pair
+            names (``table``, ``r2.iiwa_link_5``).
+    """
+
+    name: str = Field(pattern=r"^[^/.]+$")
+    urdf: Path
+    base_position: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    base_rpy: AngleList = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    avoid: list[str] | None = None
+    self_collision: bool = False
+    self_adjacent: int = Field(default=1, ge=1)
+    exclude: list[tuple[str, str]] = Field(default_factory=list)
+
+    @field_validator("urdf", mode="before")
+    @classmethod
+    def _resolve_urdf(cls, value: Any, info: ValidationInfo) -> Any:
+        if isinstance(value, str | Path):
+            path = Path(value)
+            base = (info.context or {}).get("base_dir")
+            if not path.is_absolute() and base is not None:
+                path = Path(base) / path
+            if not path.is_file():
+                raise ValueError(f"URDF file not found: {path}")
+            return path
+        return value
+
+    @field_validator("base_position", "base_rpy")
+    @classmethod
+    def _vec(cls, value: list[float]) -> list[float]:
+        if len(value) != 3 or not all(math.isfinite(v) for v in value):
+            raise ValueError(f"expected 3 finite numbers, got {value}")
+        return value
+
+
+class SceneConfig(StrictModel):
+    """Robots, obstacles and the distance settings of a collision scene.
+
+    Attributes:
+        robots: Robots (names unique).
+        obstacles: Static or moving obstacles (names unique, distinct from robot names).
+        cutoff: Pairs farther apart than this are out of range (no critical point) [m].
+        broad_phase: Skip pairs whose bounding-sphere lower bound exceeds ``cutoff``.
+    """
+
+    robots: list[SceneRobotConfig] = Field(min_length=1)
+    obstacles: list[StaticObstacleConfig] = Field(default_factory=list)
+    cutoff: float = Field(default=0.3, gt=0.0)
+    broad_phase: bool = True
+
+    @model_validator(mode="after")
+    def _names(self) -> SceneConfig:
+        names = [r.name for r in self.robots] + [o.name for o in self.obstacles]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"duplicate robot/obstacle names {dup}")
+        for r in self.robots:
+            unknown = sorted(set(r.avoid or ()) - set(names))
+            if unknown:
+                raise ValueError(f"robots.{r.name}.avoid: unknown names {unknown}; known: {names}")
+        return self
+
+    def build(self) -> CollisionScene:
+        """Load the robots' shapes and create the scene."""
+        return CollisionScene(self)
+
+
+@dataclass(slots=True)
+class _Robot:
+    name: str
+    R: FloatArray
+    p: FloatArray
+    shapes: RobotShapes
+    links: tuple[str, ...]
+    first: int  # index of its first capsule in the scene's object arrays
+    link_R: FloatArray  # (nlinks, 3, 3) buffer
+    link_p: FloatArray  # (nlinks, 3) buffer
+    cap_link: Any  # (ncap,) link index of each capsule
+    ends_local: FloatArray  # (ncap, 2, 3)
+    t: float = 0.0
+
+
+@dataclass(slots=True)
+class _Row:
+    name: str
+    frame: str
+    pair: int
+    swapped: bool  # the robot's capsule is the pair's second object
+    obstacle: int  # object index of the obstacle side
+
+
+class CollisionScene:
+    """Link capsules of the cell's robots and obstacles, with distances of the configured pairs.
+
+    Args:
+        cfg: The scene configuration.
+
+    Raises:
+        ConfigError: If an ``exclude`` entry names an unknown row.
+        ModelError: If a URDF has collision geometry that is not a capsule or sphere.
+    """
+
+    def __init__(self, cfg: SceneConfig) -> None:
+        self.cfg = cfg
+        self.cutoff = float(cfg.cutoff)
+        self.broad_phase = bool(cfg.broad_phase)
+        self._robots: list[_Robot] = []
+        caps: list[tuple[int, LinkCapsule]] = []
+        for k, rc in enumerate(cfg.robots):
+            shapes = load_robot_shapes(rc.urdf)
+            links = tuple(dict.fromkeys(c.link for c in shapes.capsules))
+            n = len(shapes.capsules)
+            self._robots.append(_Robot(
+                rc.name, rpy_matrix(rc.base_rpy), np.array(rc.base_position, dtype=float), shapes, links,
+                len(caps), np.zeros((len(links), 3, 3)), np.zeros((len(links), 3)),
+                np.array([links.index(c.link) for c in shapes.capsules], dtype=np.intp),
+                np.array([[c.a, c.b] for c in shapes.capsules]).reshape(n, 2, 3),
+            ))
+            caps.extend((k, c) for c in shapes.capsules)
+        self._ncap = len(caps)
+        self._statics: list[ObstacleShape] = [obstacle_shape(o) for o in cfg.obstacles]
+        n_obj = self._ncap + len(self._statics)
+        self.names: list[str] = [f"{self._robots[k].name}.{c.name}" for k, c in caps] + [
+            s.name for s in self._statics
+        ]
+        self._owner = np.array([k for k, _ in caps] + [-1] * len(self._statics), dtype=np.intp)
+        self._radius = np.array([c.radius for _, c in caps] + [s.radius for s in self._statics])
+        self._link = [c.link for _, c in caps] + [""] * len(self._statics)
+        self._is_box = np.array([False] * self._ncap + [s.half_extents is not None for s in self._statics])
+        self._ends = np.zeros((n_obj, 2, 3))  # world segment ends (boxes: centre twice)
+        self._centre = np.zeros((n_obj, 3))
+        self._quat = np.zeros((self._ncap, 4))
+        self._bound = np.zeros(n_obj)
+        for i, (_, c) in enumerate(caps):
+            self._bound[i] = 0.5 * float(np.linalg.norm(c.b - c.a)) + c.radius
+        # Static / moving obstacles: pose (R, p), finite-difference twist, pose time.
+        self._obs_R = np.array([s.R for s in self._statics]).reshape(-1, 3, 3)
+        self._obs_p = np.array([s.p for s in self._statics]).reshape(-1, 3)
+        self._obs_v = np.zeros((len(self._statics), 6))
+        self._obs_t = np.full(len(self._statics), -math.inf)
+        self._fcl: list[fcl.CollisionObject | None] = []
+        for _, c in caps:
+            geom = fcl.Capsule(c.radius, float(np.linalg.norm(c.b - c.a)))
+            self._fcl.append(fcl.CollisionObject(geom, fcl.Transform()))
+        for j, s in enumerate(self._statics):
+            i = self._ncap + j
+            if s.half_extents is None:
+                self._bound[i] = 0.5 * float(np.linalg.norm(s.b - s.a)) + s.radius
+                self._fcl.append(fcl.CollisionObject(
+                    fcl.Capsule(s.radius, float(np.linalg.norm(s.b - s.a))), fcl.Transform()))
+            else:
+                self._bound[i] = float(np.linalg.norm(s.half_extents))
+                self._fcl.append(None)
+            self._place_static(j)
+        self._build_pairs()
+        npair = len(self._pi)
+        self._dist = np.zeros(npair)
+        self._pts = np.zeros((npair, 2, 3))
+        self._near = np.zeros(npair, dtype=bool)
+        self._valid = np.zeros(npair, dtype=bool)
+        self._touch = np.zeros(n_obj, dtype=bool)
+        self._request = fcl.DistanceRequest(enable_nearest_points=True)
+        self._result = fcl.DistanceResult()
+        self._states: dict[str, ModelSnapshot] = {}
+        self._r = np.zeros(3)
+        self._v = np.zeros(3)
+
+    # ---------------------------------------------------------------- construction helpers
+    def _build_pairs(self) -> None:
+        index: dict[tuple[int, int], int] = {}
+        pi: list[int] = []
+        pj: list[int] = []
+        self._rows: dict[str, list[_Row]] = {}
+        robot_names = [r.name for r in self._robots]
+        for k, (rob, rc) in enumerate(zip(self._robots, self.cfg.robots, strict=True)):
+            avoid = set(rc.avoid) if rc.avoid is not None else None
+            rows: list[_Row] = []
+            caps = rob.shapes.capsules
+            for ci, cap in enumerate(caps):
+                me = rob.first + ci
+                others: list[int] = []
+                for j, s in enumerate(self._statics):
+                    if avoid is None or s.name in avoid:
+                        others.append(self._ncap + j)
+                for m, other in enumerate(self._robots):
+                    if m != k and (avoid is None or robot_names[m] in avoid):
+                        others.extend(range(other.first, other.first + len(other.shapes.capsules)))
+                if rc.self_collision:
+                    for cj in range(ci):
+                        if rob.shapes.joints_between(cap.link, caps[cj].link) > rc.self_adjacent:
+                            others.append(rob.first + cj)
+                for o in others:
+                    name = f"{cap.name}/{self.names[o]}"
+                    if (cap.name, self.names[o]) in rc.exclude:
+                        continue
+                    key = (min(me, o), max(me, o))
+                    if key not in index:
+                        index[key] = len(pi)
+                        pi.append(me)
+                        pj.append(o)
+                    g = index[key]
+                    rows.append(_Row(name, cap.link, g, pi[g] != me, o))
+            for cap_name, obs in rc.exclude:
+                known = any(c.name == cap_name for c in caps) and obs in self.names
+                if not known:
+                    raise ConfigError(
+                        f"robots.{rob.name}.exclude: [{cap_name}, {obs}] names no capsule/obstacle; "
+                        f"capsules: {[c.name for c in caps]}"
+                    )
+            self._rows[rob.name] = rows
+        self._pi = np.array(pi, dtype=np.intp)
+        self._pj = np.array(pj, dtype=np.intp)
+        self._pair_box = self._is_box[self._pj] if len(pj) else np.zeros(0, dtype=bool)
+
+    def _place_static(self, j: int) -> None:
+        s, i = self._statics[j], self._ncap + j
+        R, p = self._obs_R[j], self._obs_p[j]
+        self._ends[i, 0] = p + R @ s.a
+        self._ends[i, 1] = p + R @ s.b
+        self._centre[i] = 0.5 * (self._ends[i, 0] + self._ends[i, 1])
+        obj = self._fcl[i]
+        if obj is not None:
+            q = np.zeros((1, 4))
+            _axis_quaternions(self._ends[i: i + 1], q)
+            obj.setQuatRotation(q[0])
+            obj.setTranslation(self._centre[i].copy())
+
+    # ---------------------------------------------------------------- queries
+    @property
+    def robots(self) -> tuple[str, ...]:
+        """Robot names in config order."""
+        return tuple(r.name for r in self._robots)
+
+    def _robot(self, name: str) -> _Robot:
+        for r in self._robots:
+            if r.name == name:
+                return r
+        raise PhriError(f"no robot {name!r} in the scene; robots: {list(self.robots)}")
+
+    def frames(self, robot: str) -> tuple[str, ...]:
+        """URDF link frames carrying capsules of ``robot`` (its model must track them all)."""
+        return self._robot(robot).links
+
+    def pair_names(self, robot: str) -> tuple[str, ...]:
+        """``"capsule/obstacle"`` of every row of ``robot``, in row order.
+
+        Row order: own capsules in URDF order; for each, the avoided obstacles in config order,
+        then the capsules of the avoided robots (config order, URDF order), then the own proximal
+        capsules (self-collision). Obstacles on robots are named ``"<robot>.<capsule>"``.
+        """
+        return tuple(r.name for r in self._rows[self._robot(robot).name])
+
+    @property
+    def pair_count(self) -> int:
+        """Number of distinct geometric pairs (rows of two robots on one pair share it)."""
+        return len(self._pi)
+
+    @property
+    def near_count(self) -> int:
+        """Pairs that passed the broad phase in the last update."""
+        return int(self._near.sum())
+
+    def set_obstacle_pose(self, name: str, R: FloatArray, p: FloatArray, t: float) -> None:
+        """Move an obstacle marked ``moving`` (an object without encoders) to a new pose.
+
+        The obstacle's twist is the finite difference of this pose and the previous one (zero
+        after the first), ``v = Δp / Δt``, ``ω = log(R R_prevᵀ) / Δt``.
+
+        Args:
+            name: Obstacle name.
+            R: Orientation in the cell frame, shape (3, 3).
+            p: Position of its origin (sphere/box centre, capsule midpoint) [m], shape (3,).
+            t: Time of the pose [s].
+
+        Raises:
+            PhriError: If the obstacle is unknown, not moving, or time does not advance.
+        """
+        j = next((j for j, s in enumerate(self._statics) if s.name == name), None)
+        if j is None or not self._statics[j].moving:
+            raise PhriError(f"obstacle {name!r} is not a moving obstacle of the scene")
+        if self._obs_t[j] > -math.inf:
+            dt = t - float(self._obs_t[j])
+            if not dt > 0.0:
+                raise PhriError(f"obstacle {name!r}: pose time must advance, got dt = {dt}")
+            self._obs_v[j, :3] = (p - self._obs_p[j]) / dt
+            self._obs_v[j, 3:] = pin.log3(R @ self._obs_R[j].T) / dt
+        self._obs_R[j] = R
+        self._obs_p[j] = p
+        self._obs_t[j] = t
+        self._place_static(j)
+
+    # ---------------------------------------------------------------- per cycle
+    def update(self, states: Mapping[str, ModelSnapshot]) -> None:
+        """Place every robot at its snapshot and compute the distances of all pairs in range.
+
+        Args:
+            states: Snapshot of every robot of the scene (tracking `frames` of that robot).
+
+        Raises:
+            PhriError: If a robot's snapshot is missing or lacks a frame.
+        """
+        ends, centre = self._ends, self._centre
+        for rob in self._robots:
+            snap = states.get(rob.name)
+            if snap is None:
+                raise PhriError(f"no state of robot {rob.name!r}; got {sorted(states)}")
+            self._states[rob.name] = snap
+            rob.t = snap.t
+            frames = snap.frames
+            for li, link in enumerate(rob.links):
+                f = frames.get(link)
+                if f is None:
+                    raise PhriError(f"robot {rob.name!r}: snapshot does not track frame {link!r}")
+                rob.link_R[li] = f.R
+                rob.link_p[li] = f.p
+            n = len(rob.cap_link)
+            seg = ends[rob.first: rob.first + n]
+            Rl = rob.link_R[rob.cap_link]
+            np.matmul(Rl[:, None], rob.ends_local[..., None], out=seg[..., None])
+            seg += rob.link_p[rob.cap_link][:, None]
+            seg[...] = seg @ rob.R.T + rob.p
+        nc = self._ncap
+        np.add(ends[:nc, 0], ends[:nc, 1], out=centre[:nc])
+        centre[:nc] *= 0.5
+        pi, pj = self._pi, self._pj
+        near = self._near
+        if self.broad_phase:
+            gap = centre[pi] - centre[pj]
+            lb = np.sqrt(np.einsum("ij,ij->i", gap, gap)) - self._bound[pi] - self._bound[pj]
+            np.less_equal(lb, self.cutoff, out=near)
+        else:
+            near[:] = True
+        self._place_capsules(near)
+        dist, pts = self._dist, self._pts
+        fcl_objs, box = self._fcl, self._pair_box
+        req, res = self._request, self._result
+        big = 1.7976931348623157e308
+        distance = fcl.distance
+        for g in np.flatnonzero(near).tolist():
+            i, j = int(pi[g]), int(pj[g])
+            if box[g]:
+                dist[g] = self._capsule_box(i, j, pts[g])
+                continue
+            res.min_distance = big
+            dist[g] = distance(fcl_objs[i], fcl_objs[j], req, res)
+            pts[g, 0] = res.nearest_points[0]
+            pts[g, 1] = res.nearest_points[1]
+        np.less_equal(dist, self.cutoff, out=self._valid)
+        self._valid &= near
+
+    def _place_capsules(self, near: Any) -> None:
+        """Set the FCL transforms of the robot capsules used by the near pairs."""
+        touch = self._touch
+        touch[:] = False
+        touch[self._pi[near]] = True
+        touch[self._pj[near]] = True
+        nc = self._ncap
+        idx = np.flatnonzero(touch[:nc])
+        if idx.size == 0:
+            return
+        q = self._quat[: idx.size]
+        _axis_quaternions(self._ends[idx], q)
+        centre = self._centre
+        objs = self._fcl
+        for k, i in enumerate(idx.tolist()):
+            obj = objs[i]
+            if obj is not None:
+                obj.setQuatRotation(q[k])
+                obj.setTranslation(centre[i])
+
+    def _capsule_box(self, i: int, j: int, out: FloatArray) -> float:
+        """Exact capsule ``i`` - box ``j`` distance; nearest points into ``out`` (2, 3)."""
+        s = self._statics[j - self._ncap]
+        R, c = self._obs_R[j - self._ncap], self._obs_p[j - self._ncap]
+        h = s.half_extents
+        if h is None:  # pragma: no cover - pairs are typed at construction
+            raise PhriError("internal: capsule-box pair without a box")
+        a_l = (self._ends[i, 0] - c) @ R
+        b_l = (self._ends[i, 1] - c) @ R
+        s_l = _segment_box_nearest(a_l, b_l, h)
+        q_l, n_l, sd = box_nearest(s_l, h)
+        r = float(self._radius[i])
+        u = -(R @ n_l)
+        out[0] = c + R @ s_l + r * u
+        out[1] = c + R @ q_l
+        return sd - r
+
+    def world_points(self, robot: str) -> tuple[FloatArray, FloatArray, FloatArray, Any]:
+        """Copies of the last cycle's rows of ``robot`` in the cell frame.
+
+        Returns:
+            ``(distance (m,), robot points (m, 3), obstacle points (m, 3), valid (m,))``.
+        """
+        rows = self._rows[self._robot(robot).name]
+        g = np.array([r.pair for r in rows], dtype=np.intp)
+        sw = np.array([r.swapped for r in rows], dtype=bool)
+        p = self._pts[g]
+        rp = np.where(sw[:, None], p[:, 1], p[:, 0])
+        op = np.where(sw[:, None], p[:, 0], p[:, 1])
+        return self._dist[g].copy(), rp, op, self._valid[g].copy()
+
+    def critical_points(self, robot: str) -> list[CriticalPoint | None]:
+        """Critical points of every row of ``robot`` from the last `update`, in its base frame.
+
+        ``None`` for rows out of range (farther than ``cutoff``). Each point's timestamp is the
+        oldest of the states it was computed from.
+        """
+        rob = self._robot(robot)
+        Rt, pb = rob.R.T, rob.p
+        out: list[CriticalPoint | None] = []
+        for row in self._rows[rob.name]:
+            g = row.pair
+            if not self._valid[g]:
+                out.append(None)
+                continue
+            x_r = self._pts[g, 1 if row.swapped else 0]
+            x_o = self._pts[g, 0 if row.swapped else 1]
+            v, t = self._obstacle_velocity(row.obstacle, x_o)
+            out.append(CriticalPoint(
+                row.frame, Rt @ (x_r - pb), Rt @ (x_o - pb), Rt @ v, float(self._dist[g]), min(rob.t, t),
+            ))
+        return out
+
+    def _obstacle_velocity(self, o: int, x: FloatArray) -> tuple[FloatArray, float]:
+        """Velocity of the point ``x`` (cell frame) fixed on object ``o`` [m/s], and its state time."""
+        k = int(self._owner[o])
+        if k >= 0:
+            rob = self._robots[k]
+            f = self._states[rob.name].frames[self._link[o]]
+            r = rob.R.T @ (x - rob.p) - f.p  # from the link origin, base axes
+            w = f.v[3:]
+            v = f.v[:3] + np.cross(w, r)
+            return rob.R @ v, rob.t
+        j = o - self._ncap
+        tw = self._obs_v[j]
+        t = float(self._obs_t[j])
+        if not self._statics[j].moving:
+            return np.zeros(3), math.inf
+        # A moving obstacle whose pose was never set stays at its configured pose, at rest.
+        return tw[:3] + np.cross(tw[3:], x - self._obs_p[j]), t if t > -math.inf else math.inf
