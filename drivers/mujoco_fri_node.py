@@ -57,7 +57,7 @@ from drivers.fri.wire import (
 from drivers.mujoco_fri import Drive, MujocoFriRobot
 from service.bus.heartbeat import PeerState, PeerWatch
 from service.bus.inbox import Inbox
-from service.bus.presence import Presence
+from service.bus.presence import Presence, status_json
 from service.bus.session import close_session, open_session, undeclare
 from service.config.cell import CellConfig, Mode, RobotSetup
 from service.errors import PhriError, SimulationDiverged
@@ -183,11 +183,12 @@ class DriverNode:
         record: Write a ``series.npz`` of the commanding cycles here on exit (needs a bound on
             the cycles).
         latency_log: Write every reply latency [µs] here (``.npy``) on exit.
+        summary: Write the final status (JSON) here on exit.
     """
 
     def __init__(self, cell: CellConfig, setup: RobotSetup, *, mode: Mode | None = None,
                  cycles: int | None = None, record: Path | None = None,
-                 latency_log: Path | None = None) -> None:
+                 latency_log: Path | None = None, summary: Path | None = None) -> None:
         self.cell = cell
         self.setup = setup
         self.mode: Mode = mode or cell.timing.mode
@@ -199,6 +200,11 @@ class DriverNode:
         self.max_cycles = cycles
         self.record_path = record
         self.latency_path = latency_log
+        self.summary_path = summary
+        self.quality_cycles = [0] * len(ConnectionQuality)
+        self.session_cycles = [0] * len(SessionState)
+        self.wall_first_active = math.nan
+        self.wall_end = math.nan
         self.counters = DriverCounters()
         self.stats = DecodeStats()
         self.latency = TimingLog(keep_all=latency_log is not None)
@@ -240,6 +246,10 @@ class DriverNode:
             "connects": c.connects,
             "recoveries": c.recoveries,
             "latency_us": self.latency.summary(),
+            "quality_cycles": {q.name: self.quality_cycles[q] for q in ConnectionQuality},
+            "session_cycles": {st.name: self.session_cycles[st] for st in SessionState},
+            "wall_first_active": self.wall_first_active,
+            "wall_end": self.wall_end,
             "decode": {"accepted": self.stats.accepted, "rejected": dict(self.stats.rejected)},
             "robot_counters": dict(self.robot.counters),
             "controller": self._controller.name,
@@ -283,6 +293,10 @@ class DriverNode:
             log.error("simulation diverged: %s", exc)
             code = 3
         finally:
+            self.wall_end = time.perf_counter()
+            if self.summary_path is not None:
+                self.summary_path.parent.mkdir(parents=True, exist_ok=True)
+                self.summary_path.write_text(status_json(self.status()), encoding="utf-8")
             if robot.session.commanding or robot.drive == Drive.IMPEDANCE:
                 self._brake_to_rest("driver shutdown")
             if rec is not None and self.record_path is not None:
@@ -343,6 +357,9 @@ class DriverNode:
                 robot.request_commanding()
             if msg.session_state == SessionState.COMMANDING_ACTIVE and self._first_active_t is None:
                 self._first_active_t = msg.time
+                self.wall_first_active = time.perf_counter()
+            self.quality_cycles[msg.quality] += 1
+            self.session_cycles[msg.session_state] += 1
             payload = encode_monitoring(msg, rid)
             t_pub = time.perf_counter()
             state_pub.put(payload)

@@ -14,6 +14,12 @@ DEFAULT_DEMO = Path(__file__).resolve().parent.parent / "configs" / "scenarios" 
 
 
 def _cmd_scenario_run(args: argparse.Namespace) -> int:
+    if args.mode in ("lockstep", "realtime"):
+        from service.nodes.bus_run import run_scenario_on_bus
+
+        report = run_scenario_on_bus(args.scenario, args.mode, args.out, figures=not args.no_figures)
+        print(f"report:  {args.out / 'report.json'}")
+        return 0 if report["ok"] else 1
     from service.scenario.runner import run_scenario_file
 
     result = run_scenario_file(args.scenario, args.out, progress=not args.quiet, figures=not args.no_figures)
@@ -80,6 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, required=True, help="output folder")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--no-figures", action="store_true", help="skip PNG figures")
+    run.add_argument("--mode", choices=("inprocess", "lockstep", "realtime"), default="inprocess",
+                     help="inprocess (one loop), or driver and controller processes on the bus")
     run.set_defaults(func=_cmd_scenario_run)
     chk = sc.add_parser("check", help="validate a scenario config without running it")
     chk.add_argument("scenario", type=Path)

@@ -45,7 +45,7 @@ def _cmd_driver(args: argparse.Namespace) -> int:
     if cycles is None and args.duration is not None:
         cycles = math.ceil(args.duration / setup.dt - 1e-9)
     node = DriverNode(cell, setup, mode=args.mode, cycles=cycles, record=args.record,
-                      latency_log=args.latency_log)
+                      latency_log=args.latency_log, summary=args.summary)
     return node.run(stop)
 
 
@@ -55,7 +55,8 @@ def _cmd_controller(args: argparse.Namespace) -> int:
 
     cell = load_cell(args.cell)
     setup = load_robot_setup(cell, args.robot)
-    return ControllerNode(cell, setup, mode=args.mode).run(stop)
+    node = ControllerNode(cell, setup, mode=args.mode, summary=args.summary, compute_log=args.compute_log)
+    return node.run(stop)
 
 
 def _cmd_monitor(args: argparse.Namespace) -> int:
@@ -301,11 +302,14 @@ def add_cell_commands(sub: Any) -> None:
     d.add_argument("--duration", type=float, help="stop after this many seconds of commanding")
     d.add_argument("--record", type=Path, help="write series.npz of the run here (needs a bound)")
     d.add_argument("--latency-log", type=Path, help="write every reply latency [µs] (.npy) here")
+    d.add_argument("--summary", type=Path, help="write the final status (JSON) here")
     d.set_defaults(func=_cmd_driver)
     c = sub.add_parser("controller", help="run a robot's controller process")
     c.add_argument("cell", type=Path)
     c.add_argument("--robot", help="robot name (default: the only robot)")
     c.add_argument("--mode", choices=modes, help="timing mode (default: the cell's)")
+    c.add_argument("--summary", type=Path, help="write the final status (JSON) here")
+    c.add_argument("--compute-log", type=Path, help="write every cycle's compute time [µs] (.npy) here")
     c.set_defaults(func=_cmd_controller)
     m = sub.add_parser("monitor", help="run the Rerun monitor of a cell")
     m.add_argument("cell", type=Path)

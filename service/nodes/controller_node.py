@@ -23,6 +23,7 @@ import logging
 import math
 import os
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -41,7 +42,7 @@ from drivers.fri.protocol import (
 from drivers.fri.wire import DecodeError, DecodeStats, decode_monitoring, encode_command, encode_monitoring
 from service.bus.heartbeat import PeerState, PeerWatch
 from service.bus.inbox import Inbox
-from service.bus.presence import Presence
+from service.bus.presence import Presence, status_json
 from service.bus.session import close_session, open_session, undeclare
 from service.config.cell import CellConfig, Mode, RobotSetup
 from service.control.build import build_controller
@@ -64,15 +65,20 @@ class ControllerNode:
         mode: Timing mode (default: the cell's). In lockstep the velocity estimate starts from
             the scenario's initial state (as the in-process runner), in realtime from the first
             message.
+        summary: Write the final status (JSON) here on exit.
+        compute_log: Write the compute time [µs] of every commanding cycle (``.npy``) on exit.
     """
 
-    def __init__(self, cell: CellConfig, setup: RobotSetup, *, mode: Mode | None = None) -> None:
+    def __init__(self, cell: CellConfig, setup: RobotSetup, *, mode: Mode | None = None,
+                 summary: Path | None = None, compute_log: Path | None = None) -> None:
         self.cell = cell
+        self.summary_path = summary
+        self.compute_path = compute_log
         self.setup = setup
         self.mode: Mode = mode or cell.timing.mode
         self.dt = setup.dt
         self.stats = DecodeStats()
-        self.compute = TimingLog()
+        self.compute = TimingLog(keep_all=compute_log is not None)
         self.reply = TimingLog()
         self.ctrl = self._build()
         n = self.ctrl.model.nv
@@ -201,6 +207,12 @@ class ControllerNode:
         try:
             self._loop(stop, inbox, cmd_pub, diag_pub, presence, watch)
         finally:
+            if self.summary_path is not None:
+                self.summary_path.parent.mkdir(parents=True, exist_ok=True)
+                self.summary_path.write_text(status_json(self.status()), encoding="utf-8")
+            if self.compute_path is not None:
+                self.compute_path.parent.mkdir(parents=True, exist_ok=True)
+                np.save(self.compute_path, self.compute.all())
             presence.tick()
             watch.close()
             presence.close()

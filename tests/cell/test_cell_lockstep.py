@@ -32,3 +32,16 @@ def test_lockstep_processes_reproduce_inprocess_trajectory(tmp_path):
     assert np.all(got["session_state"] == 4.0)  # COMMANDING_ACTIVE throughout
     # the motion is real: the arm travelled towards the posture target
     assert np.abs(got["truth/q"][-1] - got["truth/q"][0]).max() > 0.05
+
+
+def test_scenario_run_in_lockstep_mode_reports_like_inprocess(tmp_path):
+    from service.nodes.bus_run import run_scenario_on_bus
+
+    cfg, robot = load_scenario(POSTURE)
+    ref = run_scenario(cfg, robot, tmp_path / "inprocess", progress=False, figures=False).report
+    got = run_scenario_on_bus(POSTURE, "lockstep", tmp_path / "lockstep", figures=False)
+    assert got["ok"] and got["mode"] == "lockstep" and got["steps"] == ref["steps"]
+    for key in ("limits", "torque", "tracking", "energy"):
+        assert got[key] == ref[key], key
+    assert got["bus"]["missed"] == 0 and got["bus"]["decode"]["rejected"] == {}
+    assert (tmp_path / "lockstep" / "report.json").is_file() and (tmp_path / "lockstep" / "series.npz").is_file()

@@ -1,0 +1,336 @@
+"""Benchmark of the cell on the bus: realtime latency and quality, lockstep throughput, floors.
+
+For every CPU placement (``--placements``) and solver (``--solvers``) it runs a realtime cell
+(driver + controller processes on loopback) for ``--duration`` seconds of commanding and reports
+the latency from the state's publication to the command's arrival at the driver (p50/p99/max),
+the late-reply and missed fractions, the time spent per connection quality and the session
+drops. In the same run it measures two floors with the same placement: a raw-UDP ping-pong
+between two Python processes and a Zenoh ping-pong through the project's bus layer, both paced
+at 1 kHz with a 450-byte message. Then it runs each solver in lockstep for ``--lockstep-cycles``
+and reports the throughput against real time.
+
+    .venv/bin/python tools/bench_cell.py                       # short: 20 s per realtime run
+    .venv/bin/python tools/bench_cell.py --duration 600        # the full 10-minute runs
+
+Placements: ``none`` (not pinned), ``split`` (driver on the first CPU, controller on the
+second), ``same`` (both on the first CPU), ``split-spin`` (split, and both poll before blocking).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_SCENARIO = ROOT / "configs" / "scenarios" / "demo_posture_push.yaml"
+PAYLOAD = 450  # bytes, about a 7-joint monitoring message
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def pin(cpu: int | None) -> None:
+    if cpu is not None:
+        os.sched_setaffinity(0, {cpu})
+
+
+def placement_cpus(name: str) -> tuple[int | None, int | None, float]:
+    """(driver CPU, controller CPU, spin [s]) of a placement."""
+    cpus = sorted(os.sched_getaffinity(0))
+    a, b = cpus[0], cpus[1 % len(cpus)]
+    return {"none": (None, None, 0.0), "split": (a, b, 0.0), "same": (a, a, 0.0),
+            "split-spin": (a, b, 0.001)}[name]
+
+
+def stats_us(x: np.ndarray) -> dict[str, float]:
+    if x.size == 0:
+        return {"n": 0}
+    p50, p99, p999 = np.percentile(x, [50, 99, 99.9])
+    return {"n": int(x.size), "p50": float(p50), "p99": float(p99), "p999": float(p999),
+            "max": float(x.max()), "over_500us": float((x > 500).mean())}
+
+
+# ---------------------------------------------------------------------- floors (child processes)
+
+
+def _udp_pong(port: int, cpu: int | None) -> None:
+    pin(cpu)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", port))
+    while True:
+        data, addr = s.recvfrom(2048)
+        if data == b"quit":
+            return
+        s.sendto(data, addr)
+
+
+def _udp_ping(port: int, cpu: int | None, seconds: float, out: str) -> None:
+    pin(cpu)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.settimeout(0.5)
+    payload = bytes(PAYLOAD)
+    lat = []
+    for _ in range(200):  # wait for the pong
+        try:
+            s.sendto(payload, ("127.0.0.1", port))
+            s.recvfrom(2048)
+            break
+        except TimeoutError:
+            time.sleep(0.05)
+    tick = time.perf_counter()
+    end = tick + seconds
+    while tick < end:
+        tick += 0.001
+        while time.perf_counter() < tick - 1e-4:
+            time.sleep(max(0.0, tick - 1e-4 - time.perf_counter()))
+        while time.perf_counter() < tick:
+            pass
+        t0 = time.perf_counter()
+        s.sendto(payload, ("127.0.0.1", port))
+        try:
+            s.recvfrom(2048)
+        except TimeoutError:
+            continue
+        lat.append((time.perf_counter() - t0) * 1e6)
+    s.sendto(b"quit", ("127.0.0.1", port))
+    np.save(out, np.array(lat[100:]))
+
+
+def _zenoh_pong(port: int, cpu: int | None, spin: float) -> None:
+    pin(cpu)
+    from service.bus.inbox import Inbox
+    from service.bus.session import BusConfig, open_session
+    from service.nodes.process import set_timer_slack
+
+    set_timer_slack()
+    s = open_session(BusConfig(listen=[f"tcp/127.0.0.1:{port}"]))
+    pub = s.declare_publisher("bench/pong", express=True)
+    inbox = Inbox(s, "bench/ping", keep_newest=False)
+    while True:
+        smp = inbox.recv(time.perf_counter() + 1.0, spin=spin)
+        if smp is None:
+            continue
+        data = smp.payload.to_bytes()
+        if data == b"quit":
+            return
+        pub.put(data)
+
+
+def _zenoh_ping(port: int, cpu: int | None, spin: float, seconds: float, out: str) -> None:
+    pin(cpu)
+    from service.bus.inbox import Inbox
+    from service.bus.session import BusConfig, open_session
+    from service.nodes.process import set_timer_slack, sleep_until
+
+    set_timer_slack()
+    s = open_session(BusConfig(connect=[f"tcp/127.0.0.1:{port}"]))
+    pub = s.declare_publisher("bench/ping", express=True)
+    inbox = Inbox(s, "bench/pong", keep_newest=False)
+    for _ in range(200):
+        pub.put(b"probe")
+        if inbox.recv(time.perf_counter() + 0.05) is not None:
+            break
+    time.sleep(0.2)
+    while inbox.poll() is not None:
+        pass
+    lat = []
+    tick = time.perf_counter()
+    end = tick + seconds
+    k = 0
+    while tick < end:
+        tick += 0.001
+        sleep_until(tick)
+        k += 1
+        payload = k.to_bytes(8, "little") + bytes(PAYLOAD - 8)
+        t0 = time.perf_counter()
+        pub.put(payload)
+        while True:
+            smp = inbox.recv(t0 + 0.0009, spin=spin)
+            if smp is None or smp.payload.to_bytes()[:8] == payload[:8]:
+                break
+        if smp is not None:
+            lat.append((time.perf_counter() - t0) * 1e6)
+    pub.put(b"quit")
+    np.save(out, np.array(lat[100:]))
+
+
+def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, seconds: float,
+              tmp: Path) -> dict[str, float]:
+    port = free_port()
+    out = tmp / f"floor_{kind}.npy"
+    me = [sys.executable, str(Path(__file__).resolve()), "_child"]
+
+    def child(name: str, **kw: Any) -> list[str]:
+        return [*me, name, json.dumps(kw)]
+
+    if kind == "udp":
+        srv = subprocess.Popen(child("udp_pong", port=port, cpu=ctl_cpu))
+        cli = child("udp_ping", port=port, cpu=drv_cpu, seconds=seconds, out=str(out))
+    else:
+        srv = subprocess.Popen(child("zenoh_pong", port=port, cpu=ctl_cpu, spin=spin))
+        cli = child("zenoh_ping", port=port, cpu=drv_cpu, spin=spin, seconds=seconds, out=str(out))
+    try:
+        subprocess.run(cli, check=True, timeout=seconds + 60)
+        srv.wait(timeout=10)
+    finally:
+        if srv.poll() is None:
+            srv.kill()
+            srv.wait()
+    return stats_us(np.load(out))
+
+
+# ---------------------------------------------------------------------- the cell
+
+
+def write_cell(tmp: Path, scenario: Path, solver: dict[str, Any], mode: str, drv_cpu: int | None,
+               ctl_cpu: int | None, spin: float, tag: str) -> Path:
+    sc = yaml.safe_load(scenario.read_text(encoding="utf-8"))
+    sc["robot"] = str((scenario.parent / sc["robot"]).resolve())
+    sc["controller"]["solver"] = solver
+    sc["name"] = f"{sc['name']}_{solver['kind']}"
+    sc_path = tmp / f"scenario_{tag}.yaml"
+    sc_path.write_text(yaml.safe_dump(sc, sort_keys=False), encoding="utf-8")
+    drv: dict[str, Any] = {"listen": [f"tcp/127.0.0.1:{free_port()}"]}
+    ctl: dict[str, Any] = {"listen": [f"tcp/127.0.0.1:{free_port()}"]}
+    if drv_cpu is not None:
+        drv["cpu"] = [drv_cpu]
+    if ctl_cpu is not None:
+        ctl["cpu"] = [ctl_cpu]
+    cell = {"name": "bench", "timing": {"mode": mode, "spin": spin},
+            "robots": [{"name": "iiwa", "scenario": str(sc_path), "driver": drv, "controller": ctl}],
+            "monitor": {"enabled": False}}
+    path = tmp / f"cell_{tag}.yaml"
+    path.write_text(yaml.safe_dump(cell, sort_keys=False), encoding="utf-8")
+    return path
+
+
+def check_scenario(cell: Path) -> str:
+    """"" if the cell's scenario loads, else the error."""
+    scenario = yaml.safe_load(cell.read_text())["robots"][0]["scenario"]
+    p = subprocess.run([sys.executable, "-m", "service.cli", "scenario", "check", scenario],
+                       capture_output=True, text=True)
+    return "" if p.returncode == 0 else (p.stderr.strip() or p.stdout.strip())
+
+
+def run_cell(cell: Path, tmp: Path, tag: str, driver_args: list[str], timeout: float) -> dict[str, Any]:
+    phri = [sys.executable, "-m", "service.cli"]
+    summary = tmp / f"summary_{tag}.json"
+    lat = tmp / f"latency_{tag}.npy"
+    log = (tmp / f"{tag}.log").open("ab")
+    ctl = subprocess.Popen([*phri, "controller", str(cell)], stdout=log, stderr=log)
+    drv = subprocess.Popen([*phri, "driver", str(cell), *driver_args, "--summary", str(summary),
+                            "--latency-log", str(lat)], stdout=log, stderr=log)
+    try:
+        drv.wait(timeout=timeout)
+    finally:
+        for p in (drv, ctl):
+            if p.poll() is None:
+                p.terminate()
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+        log.close()
+    st = json.loads(summary.read_text())
+    st["latency_all_us"] = stats_us(np.load(lat))
+    return st
+
+
+def realtime_result(st: dict[str, Any]) -> dict[str, Any]:
+    rc = st["robot_counters"]
+    cycles = max(1, st["cycles"])
+    qc = st["quality_cycles"]
+    total_q = max(1, sum(qc.values()))
+    return {
+        "latency_us": st["latency_all_us"],
+        "late_fraction": rc["late"] / cycles,
+        "missed_fraction": rc["missed"] / cycles,
+        "session_drops": rc["session_ended"],
+        "quality_fraction": {k: v / total_q for k, v in qc.items()},
+        "commanding_fraction": st["session_cycles"]["COMMANDING_ACTIVE"] / cycles,
+        "overruns": st["overruns"],
+        "resyncs": st["resyncs"],
+        "cycles": st["cycles"],
+    }
+
+
+def main() -> int:
+    if len(sys.argv) == 4 and sys.argv[1] == "_child":
+        children = {"udp_pong": _udp_pong, "udp_ping": _udp_ping, "zenoh_pong": _zenoh_pong,
+                    "zenoh_ping": _zenoh_ping}
+        children[sys.argv[2]](**json.loads(sys.argv[3]))
+        return 0
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--duration", type=float, default=20.0, help="seconds of commanding per realtime run")
+    ap.add_argument("--floor-seconds", type=float, default=10.0, help="seconds per ping-pong floor")
+    ap.add_argument("--solvers", default="augmented,dcts", help="comma-separated solver kinds")
+    ap.add_argument("--placements", default="none,split,same",
+                    help="comma-separated: none, split, same, split-spin")
+    ap.add_argument("--lockstep-cycles", type=int, default=5000)
+    ap.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
+    ap.add_argument("--out", type=Path, default=ROOT / "out" / "bench_cell")
+    a = ap.parse_args()
+    a.out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_cell_"))
+    results: dict[str, Any] = {"duration_s": a.duration, "cpus": sorted(os.sched_getaffinity(0)),
+                               "load_avg_start": os.getloadavg(), "realtime": {}, "floors": {},
+                               "lockstep": {}}
+    solvers = [s for s in a.solvers.split(",") if s]
+    for placement in a.placements.split(","):
+        drv_cpu, ctl_cpu, spin = placement_cpus(placement)
+        results["floors"][placement] = {
+            "udp_rtt_us": run_floor("udp", drv_cpu, ctl_cpu, spin, a.floor_seconds, tmp),
+            "zenoh_rtt_us": run_floor("zenoh", drv_cpu, ctl_cpu, spin, a.floor_seconds, tmp),
+        }
+        print(f"[{placement}] floors: {json.dumps(results['floors'][placement])}", flush=True)
+        for solver in solvers:
+            tag = f"rt_{placement}_{solver}"
+            cell = write_cell(tmp, a.scenario, {"kind": solver}, "realtime", drv_cpu, ctl_cpu, spin, tag)
+            err = check_scenario(cell)
+            if err:
+                results["realtime"][f"{placement}/{solver}"] = {"skipped": err[-300:]}
+                print(f"[{placement}] {solver}: skipped: {err[-300:]}", flush=True)
+                continue
+            st = run_cell(cell, tmp, tag, ["--duration", str(a.duration)], timeout=a.duration * 3 + 120)
+            res = realtime_result(st)
+            results["realtime"][f"{placement}/{solver}"] = res
+            print(f"[{placement}] {solver}: {json.dumps(res)}", flush=True)
+    for solver in solvers:
+        tag = f"ls_{solver}"
+        drv_cpu, ctl_cpu, _ = placement_cpus("split")
+        cell = write_cell(tmp, a.scenario, {"kind": solver}, "lockstep", drv_cpu, ctl_cpu, 0.0, tag)
+        if check_scenario(cell):
+            results["lockstep"][solver] = {"skipped": True}
+            continue
+        st = run_cell(cell, tmp, tag, ["--cycles", str(a.lockstep_cycles)],
+                      timeout=a.lockstep_cycles * 0.05 + 120)
+        wall = st["wall_end"] - st["wall_first_active"]
+        res = {"cycles": st["commanding_cycles"], "wall_s": wall,
+               "real_time_factor": st["commanding_cycles"] * 1e-3 / wall if wall > 0 else 0.0,
+               "missed": st["missed"], "resent": st["resent"]}
+        results["lockstep"][solver] = res
+        print(f"[lockstep] {solver}: {json.dumps(res)}", flush=True)
+    results["load_avg_end"] = os.getloadavg()
+    path = a.out / "results.json"
+    path.write_text(json.dumps(results, indent=2))
+    print(f"results: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
