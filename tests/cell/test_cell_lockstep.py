@@ -44,4 +44,5 @@ def test_scenario_run_in_lockstep_mode_reports_like_inprocess(tmp_path):
     for key in ("limits", "torque", "tracking", "energy"):
         assert got[key] == ref[key], key
     assert got["bus"]["missed"] == 0 and got["bus"]["decode"]["rejected"] == {}
-    assert (tmp_path / "lockstep" / "report.json").is_file() and (tmp_path / "lockstep" / "series.npz").is_file()
+    out = tmp_path / "lockstep"
+    assert (out / "report.json").is_file() and (out / "series.npz").is_file()
