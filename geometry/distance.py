@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -176,6 +176,11 @@ class _Robot:
     cap_link: Any  # (ncap,) link index of each capsule
     ends_local: FloatArray  # (ncap, 2, 3)
     t: float = 0.0
+    identity_base: bool = False
+    link_v: FloatArray = field(default_factory=lambda: np.zeros((0, 6)))
+    row_pair: Any = None
+    row_swapped: Any = None
+    row_obstacle: Any = None
 
 
 @dataclass(slots=True)
@@ -214,6 +219,7 @@ class CollisionScene:
                 np.array([links.index(c.link) for c in shapes.capsules], dtype=np.intp),
                 np.array([[c.a, c.b] for c in shapes.capsules]).reshape(n, 2, 3),
             ))
+            self._robots[-1].identity_base = not (any(rc.base_position) or any(rc.base_rpy))
             caps.extend((k, c) for c in shapes.capsules)
         self._ncap = len(caps)
         self._statics: list[ObstacleShape] = [obstacle_shape(o) for o in cfg.obstacles]
@@ -236,6 +242,11 @@ class CollisionScene:
         self._obs_p = np.array([s.p for s in self._statics]).reshape(-1, 3)
         self._obs_v = np.zeros((len(self._statics), 6))
         self._obs_t = np.full(len(self._statics), -math.inf)
+        # Per object, cell frame: twist [v_o; ω] of the frame it is fixed to, that frame's origin,
+        # and the time of its state (inf: fixed obstacle).
+        self._twist = np.zeros((n_obj, 6))
+        self._origin = np.zeros((n_obj, 3))
+        self._time = np.full(n_obj, math.inf)
         self._fcl: list[fcl.CollisionObject | None] = []
         for _, c in caps:
             geom = fcl.Capsule(c.radius, float(np.linalg.norm(c.b - c.a)))
@@ -257,6 +268,17 @@ class CollisionScene:
         self._near = np.zeros(npair, dtype=bool)
         self._valid = np.zeros(npair, dtype=bool)
         self._touch = np.zeros(n_obj, dtype=bool)
+        for rob in self._robots:
+            rob_rows = self._rows[rob.name]
+            rob.row_pair = np.array([r.pair for r in rob_rows], dtype=np.intp)
+            rob.row_swapped = np.array([r.swapped for r in rob_rows], dtype=bool)
+            rob.row_obstacle = np.array([r.obstacle for r in rob_rows], dtype=np.intp)
+            rob.link_v = np.zeros((len(rob.links), 6))
+        bi = np.flatnonzero(self._pair_box)
+        self._box_g = bi
+        self._box_i = self._pi[bi]
+        self._box_j = self._pj[bi] - self._ncap
+        self._box_h = np.array([self._statics[j].half_extents for j in self._box_j]).reshape(-1, 3)
         self._request = fcl.DistanceRequest(enable_nearest_points=True)
         self._result = fcl.DistanceResult()
         self._states: dict[str, ModelSnapshot] = {}
@@ -316,6 +338,9 @@ class CollisionScene:
         self._ends[i, 0] = p + R @ s.a
         self._ends[i, 1] = p + R @ s.b
         self._centre[i] = 0.5 * (self._ends[i, 0] + self._ends[i, 1])
+        self._twist[i] = self._obs_v[j]
+        self._origin[i] = p
+        self._time[i] = self._obs_t[j] if self._obs_t[j] > -math.inf else math.inf
         obj = self._fcl[i]
         if obj is not None:
             q = np.zeros((1, 4))
@@ -411,12 +436,22 @@ class CollisionScene:
                     raise PhriError(f"robot {rob.name!r}: snapshot does not track frame {link!r}")
                 rob.link_R[li] = f.R
                 rob.link_p[li] = f.p
+                rob.link_v[li] = f.v
             n = len(rob.cap_link)
-            seg = ends[rob.first: rob.first + n]
-            Rl = rob.link_R[rob.cap_link]
-            np.matmul(Rl[:, None], rob.ends_local[..., None], out=seg[..., None])
-            seg += rob.link_p[rob.cap_link][:, None]
-            seg[...] = seg @ rob.R.T + rob.p
+            sl = slice(rob.first, rob.first + n)
+            seg = ends[sl]
+            cl = rob.cap_link
+            np.matmul(rob.link_R[cl][:, None], rob.ends_local[..., None], out=seg[..., None])
+            seg += rob.link_p[cl][:, None]
+            tw = self._twist[sl]
+            np.take(rob.link_v, cl, axis=0, out=tw)
+            np.take(rob.link_p, cl, axis=0, out=self._origin[sl])
+            if not rob.identity_base:
+                seg[...] = seg @ rob.R.T + rob.p
+                tw[:, :3] = tw[:, :3] @ rob.R.T
+                tw[:, 3:] = tw[:, 3:] @ rob.R.T
+                self._origin[sl] = self._origin[sl] @ rob.R.T + rob.p
+            self._time[sl] = snap.t
         nc = self._ncap
         np.add(ends[:nc, 0], ends[:nc, 1], out=centre[:nc])
         centre[:nc] *= 0.5
@@ -425,6 +460,12 @@ class CollisionScene:
         if self.broad_phase:
             gap = centre[pi] - centre[pj]
             lb = np.sqrt(np.einsum("ij,ij->i", gap, gap)) - self._bound[pi] - self._bound[pj]
+            if self._box_g.size:
+                # Capsule-box: distance of the capsule's centre to the box, minus its bounding radius.
+                j = self._box_j
+                local = np.einsum("ki,kij->kj", centre[self._box_i] - self._obs_p[j], self._obs_R[j])
+                out = np.maximum(np.abs(local) - self._box_h, 0.0)
+                lb[self._box_g] = np.sqrt(np.einsum("ij,ij->i", out, out)) - self._bound[self._box_i]
             np.less_equal(lb, self.cutoff, out=near)
         else:
             near[:] = True
@@ -435,12 +476,12 @@ class CollisionScene:
         big = 1.7976931348623157e308
         distance = fcl.distance
         for g in np.flatnonzero(near).tolist():
-            i, j = int(pi[g]), int(pj[g])
+            i, k = int(pi[g]), int(pj[g])
             if box[g]:
-                dist[g] = self._capsule_box(i, j, pts[g])
+                dist[g] = self._capsule_box(i, k, pts[g])
                 continue
             res.min_distance = big
-            dist[g] = distance(fcl_objs[i], fcl_objs[j], req, res)
+            dist[g] = distance(fcl_objs[i], fcl_objs[k], req, res)
             pts[g, 0] = res.nearest_points[0]
             pts[g, 1] = res.nearest_points[1]
         np.less_equal(dist, self.cutoff, out=self._valid)
@@ -501,38 +542,30 @@ class CollisionScene:
         """Critical points of every row of ``robot`` from the last `update`, in its base frame.
 
         ``None`` for rows out of range (farther than ``cutoff``). Each point's timestamp is the
-        oldest of the states it was computed from.
+        oldest of the states it was computed from. The arrays are new every call.
         """
         rob = self._robot(robot)
-        Rt, pb = rob.R.T, rob.p
-        out: list[CriticalPoint | None] = []
-        for row in self._rows[rob.name]:
-            g = row.pair
-            if not self._valid[g]:
-                out.append(None)
-                continue
-            x_r = self._pts[g, 1 if row.swapped else 0]
-            x_o = self._pts[g, 0 if row.swapped else 1]
-            v, t = self._obstacle_velocity(row.obstacle, x_o)
-            out.append(CriticalPoint(
-                row.frame, Rt @ (x_r - pb), Rt @ (x_o - pb), Rt @ v, float(self._dist[g]), min(rob.t, t),
-            ))
+        rows = self._rows[rob.name]
+        ok = self._valid[rob.row_pair]
+        g = rob.row_pair[ok]
+        sw = rob.row_swapped[ok]
+        o = rob.row_obstacle[ok]
+        p = self._pts[g]
+        x_r = np.where(sw[:, None], p[:, 1], p[:, 0])
+        x_o = np.where(sw[:, None], p[:, 0], p[:, 1])
+        tw, r = self._twist[o], x_o - self._origin[o]
+        w = tw[:, 3:]
+        v = tw[:, :3].copy()
+        v[:, 0] += w[:, 1] * r[:, 2] - w[:, 2] * r[:, 1]
+        v[:, 1] += w[:, 2] * r[:, 0] - w[:, 0] * r[:, 2]
+        v[:, 2] += w[:, 0] * r[:, 1] - w[:, 1] * r[:, 0]
+        if not rob.identity_base:
+            x_r = (x_r - rob.p) @ rob.R
+            x_o = (x_o - rob.p) @ rob.R
+            v = v @ rob.R
+        t = np.minimum(self._time[o], rob.t).tolist()
+        d = self._dist[g].tolist()
+        out: list[CriticalPoint | None] = [None] * len(rows)
+        for k, i in enumerate(np.flatnonzero(ok).tolist()):
+            out[i] = CriticalPoint(rows[i].frame, x_r[k], x_o[k], v[k], d[k], t[k])
         return out
-
-    def _obstacle_velocity(self, o: int, x: FloatArray) -> tuple[FloatArray, float]:
-        """Velocity of the point ``x`` (cell frame) fixed on object ``o`` [m/s], and its state time."""
-        k = int(self._owner[o])
-        if k >= 0:
-            rob = self._robots[k]
-            f = self._states[rob.name].frames[self._link[o]]
-            r = rob.R.T @ (x - rob.p) - f.p  # from the link origin, base axes
-            w = f.v[3:]
-            v = f.v[:3] + np.cross(w, r)
-            return rob.R @ v, rob.t
-        j = o - self._ncap
-        tw = self._obs_v[j]
-        t = float(self._obs_t[j])
-        if not self._statics[j].moving:
-            return np.zeros(3), math.inf
-        # A moving obstacle whose pose was never set stays at its configured pose, at rest.
-        return tw[:3] + np.cross(tw[3:], x - self._obs_p[j]), t if t > -math.inf else math.inf

@@ -139,7 +139,8 @@ def load_robot_shapes(urdf: Path) -> RobotShapes:
             R = rpy_matrix(rpy)
             centre = np.array(xyz)
             name = lname if not any(x.link == lname for x in capsules) else f"{lname}#{k}"
-            capsules.append(LinkCapsule(name, lname, centre - half * R[:, 2], centre + half * R[:, 2], radius))
+            ax = half * R[:, 2]
+            capsules.append(LinkCapsule(name, lname, centre - ax, centre + ax, radius))
     return RobotShapes(tuple(capsules), parent)
 
 
