@@ -18,6 +18,7 @@ from service.tasks.cartesian_position import CartesianPositionTaskConfig
 from service.tasks.joint_damping import JointDampingTaskConfig
 from service.tasks.joint_posture import JointPostureTaskConfig
 from service.tasks.orientation import OrientationTaskConfig
+from service.tasks.timc import TimcTaskConfig
 
 if TYPE_CHECKING:
     from service.model.robot_model import RobotModel
@@ -26,7 +27,8 @@ TaskConfig = Annotated[
     JointPostureTaskConfig
     | JointDampingTaskConfig
     | CartesianPositionTaskConfig
-    | OrientationTaskConfig,
+    | OrientationTaskConfig
+    | TimcTaskConfig,
     Field(discriminator="kind"),
 ]
 """Any task configuration, selected by its ``kind`` key."""
