@@ -39,7 +39,16 @@ from drivers.fri.protocol import (
     SafetyState,
     SessionState,
 )
-from drivers.fri.wire import DecodeError, DecodeStats, decode_monitoring, encode_command, encode_monitoring
+from drivers.fri.wire import (
+    DecodeError,
+    DecodeStats,
+    MessageType,
+    decode_monitoring,
+    encode_command,
+    encode_monitoring,
+    monitoring_size,
+    read_header,
+)
 from service.bus.heartbeat import PeerState, PeerWatch
 from service.bus.inbox import Inbox
 from service.bus.presence import Presence, status_json
@@ -274,18 +283,28 @@ class ControllerNode:
                 diag_pub.put(self._encode_diag(msg, cmd, reply_us, DiagFlags(0)))
 
     def _newest_valid(self, batch: list[Any], n: int, rid: int) -> MonitoringMessage | None:
-        """Decode from the newest sample back to the first valid one; count the rejected ones."""
-        for sample in reversed(batch):
+        """Decode from the newest sample back to the first valid one; count the rejected ones.
+
+        Samples older than the one used are only checked (header and length, cheap) so that
+        malformed ones are still counted; well-formed ones count as skipped.
+        """
+        chosen: MonitoringMessage | None = None
+        for i in range(len(batch) - 1, -1, -1):
+            data = batch[i].payload.to_bytes()
             try:
-                msg = decode_monitoring(sample.payload.to_bytes(), n=n, robot_id=rid)
+                if chosen is None:
+                    chosen = decode_monitoring(data, n=n, robot_id=rid)
+                    self.stats.accepted += 1
+                else:
+                    read_header(data, MessageType.MONITORING, n=n, robot_id=rid)
+                    size = monitoring_size(n)
+                    if len(data) != size:
+                        raise DecodeError("bad_length", f"expected {size} bytes, got {len(data)}")
             except DecodeError as err:
                 self.stats.reject(err)
                 if sum(self.stats.rejected.values()) <= 10:
                     log.warning("state rejected: %s", err)
-                continue
-            self.stats.accepted += 1
-            return msg
-        return None
+        return chosen
 
     def _resync(self, msg: MonitoringMessage) -> None:
         """Handle restarts, gaps and resumption before stepping on ``msg``.
