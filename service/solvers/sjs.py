@@ -18,11 +18,40 @@ Generalised from joint space to any constraint space (ch. 4.1-4.2). Each cycle:
 The external torque is used only to *hold* saturated rows; the tasks never compensate it
 (App. A.3), so a person can always move the robot inside its limits.
 
-If the next row to saturate is (nearly) linearly dependent on the rows already saturated,
-``J_sat`` loses rank: the constraints conflict and cannot all be respected (ch. 4.1). The
-safe reaction is to stop (ch. 1.3): every joint is braked with
-``q̈_stop = clip(-D_stop q̇, -a_stop, a_stop)``, ``τ = M q̈_stop + ν + g``, ``diag.stopped`` is set
-and an event is raised. The stop latches (by default) until `SaturationLoop.release`.
+**The saturation task in an M⁻¹-orthonormal basis.** The saturated rows are kept as rows
+``u_k`` with ``u_k M⁻¹ u_lᵀ = δ_kl`` (Gram-Schmidt in the M⁻¹ metric, one row at a time), so
+``Λ_sat = I`` in that basis: for a new row ``j`` with ``b_k = j M⁻¹ u_kᵀ``,
+``j_⊥ = j - Σ b_k u_k`` and ``δ = j_⊥ M⁻¹ j_⊥ᵀ`` (the Schur complement of the rows saturated
+before), ``u = j_⊥ / √δ`` and its force ``f_u = (c̈_sat - c̈_drift - Σ b_k f_k) / √δ`` with
+``c̈_drift = J_c M⁻¹(τ_ext - ν) + J̇_c q̇`` (the row's ``c̈`` at ``τ = g``). Then
+``τ_sat = Σ f_k u_kᵀ``, ``N_sat = I - Σ u_kᵀ (M⁻¹ u_kᵀ)ᵀ``: the same torque and projector as
+eq. 3.19 in any basis of the rows, without inverting the (possibly ill-conditioned)
+``J_sat M⁻¹ J_satᵀ``.
+
+**Conflicts versus redundancy (the project's reading of ch. 4.1, "if J_c does not have full
+rank ... not all constraints can be respected").** Rank loss of ``J_sat`` alone is not a
+conflict. A new row whose squared M⁻¹-sine to the span of the saturated rows,
+``δ / (j M⁻¹ jᵀ)``, is below ``conflict_tolerance`` lies (numerically) in that span; its
+acceleration is then fixed by the saturated rows: ``c̈_implied = c̈_drift + Σ b_k f_k``, the
+``c̈`` the saturation torque alone produces (the tasks act in ``N_sat`` and reach the row only
+through ``j_⊥ ≈ 0``). Three cases:
+
+- ``c̈_implied`` inside the row's box (within ``tolerance``): the row is *redundant-consistent*,
+  already satisfied by the saturated rows. It is held anyway when ``δ`` is not negligible
+  (``δ > 1e-12 j M⁻¹ jᵀ``): the bound it crosses lies between ``c̈_implied`` and the prediction,
+  so ``|f_u| ≤ |c̈_pred - c̈_implied| / √δ ≤ ‖q̈_tasks‖_M``, bounded by the tasks' own
+  accelerations (no torque blow-up); otherwise (exactly in the span) it is skipped
+  (`SaturationLoop.redundant_rows`). No stop.
+- ``c̈_implied`` outside the box, but exchanging the new row for a saturated row ``i`` it
+  depends on (``j = Σ β_l J_l``, ``β_i ≠ 0``) moves row ``i`` into its own box
+  (``c̈_i = c̈_sat,i + (c̈_sat,j - c̈_implied) / β_i``): the greedy order of step 3 picked a row
+  that did not need to be held at its bound. The rows are exchanged (same span, same
+  ``N_sat``; `SaturationLoop.exchanges`). No stop.
+- Otherwise the rows genuinely conflict: the stop strategy.
+
+**Stop strategy** (ch. 1.3): every joint is braked with ``q̈_stop = clip(-D_stop q̇, -a_stop,
+a_stop)``, ``τ = M q̈_stop + ν + g``, ``diag.stopped`` is set and an event is raised. The stop
+latches (by default) until `SaturationLoop.release`.
 """
 
 from __future__ import annotations
@@ -36,11 +65,14 @@ from pydantic import Field
 
 from service.config.base import StrictModel
 from service.constraints.base import Constraint
-from service.model.snapshot import ModelSnapshot
+from service.model.snapshot import FloatArray, ModelSnapshot
 from service.solvers import _lapack
 
 if TYPE_CHECKING:
     from service.solvers.projector import ProjectorSolver
+
+_NEGLIGIBLE = 1e-12
+"""Squared M⁻¹-sine below which a consistent redundant row is skipped rather than held."""
 
 
 class SaturationConfig(StrictModel):
@@ -50,10 +82,11 @@ class SaturationConfig(StrictModel):
         max_iterations: Saturation passes per cycle; default: number of constraint rows + 1
             (enough to saturate every row).
         tolerance: A row counts as violated when ``c̈`` leaves its box by more than this
-            [constraint units/s²].
+            [constraint units/s²]; also the tolerance of the consistency test of a redundant row.
         conflict_tolerance: Rank test of the saturated rows: a row whose squared sine of the
             M⁻¹-angle to the span of the rows already saturated (1 for an M⁻¹-orthogonal row,
-            0 for a dependent one) is below this conflicts with them.
+            0 for a dependent one) is below this lies in their span; it conflicts with them only
+            if the acceleration they imply for it is outside its box (see the module).
         stop_damping: Brake gain ``D_stop`` of the stop strategy [1/s].
         stop_deceleration: Largest braking deceleration per joint ``a_stop`` [rad/s²].
         latch_stop: Keep braking after a conflict until `SaturationLoop.release` is called.
@@ -89,11 +122,6 @@ class SaturationLoop:
         m = sum(c.dim for c in self.constraints)
         self.m = m
         self.row_names = [f"{c.name}[{i}]" for c in self.constraints for i in range(c.dim)]
-        self._slices = []
-        start = 0
-        for c in self.constraints:
-            self._slices.append(slice(start, start + c.dim))
-            start += c.dim
         self.max_iterations = config.max_iterations if config.max_iterations is not None else m + 1
         self.Jc = np.zeros((m, n))
         self.dJc = np.zeros(m)
@@ -103,35 +131,60 @@ class SaturationLoop:
         """Predicted constraint accelerations of the final solution [units/s²]."""
         self._vh = np.zeros(m)
         self._vl = np.zeros(m)
-        self._mask = np.zeros(m)  # 0 free, -inf saturated
-        self._qe = np.zeros(n)
+        self._mask = np.zeros(m)  # 0 free, -inf saturated or skipped
         self._ddc0 = np.zeros(m)
         self._drift = np.zeros(m)
         self.m_max = solver._mm
         mm = self.m_max
         self.sat_rows: list[int] = []
         """Indices (into the stacked rows) of the rows saturated this cycle, in order."""
-        # The k-th saturated row lives at index mm - 1 - k of every buffer below, so the m rows
+        self.redundant_rows: list[int] = []
+        """Rows skipped this cycle as redundant and consistent (exactly in the saturated span)."""
+        self.exchanges = 0
+        """Saturated rows exchanged for a dependent row this cycle (see the module)."""
+        # The k-th saturated row lives at index mm - 1 - k of JS / dJS / target, so the m rows
         # saturated so far are the contiguous block [mm - m, mm) (and, in the solver's _rows,
         # directly above the levels' Jacobians).
         self.JS = solver._rows[:mm]
         self.dJS = np.zeros(mm)
         self.target = np.zeros(mm)
-        self._JSMi = np.zeros((mm, n))  # J_sat M⁻¹ = (M⁻¹ J_satᵀ)ᵀ
-        self._A = [np.zeros((k, k)) for k in range(mm + 1)]  # J_sat M⁻¹ J_satᵀ per size
-        self.Lambda_sat = np.zeros((0, 0))
-        """``Λ_sat`` of the rows saturated in the last cycle (block order)."""
-        self._rS = np.zeros(mm)
-        self._fS = np.zeros(mm)
-        self._X = np.zeros((mm, n))
+        """Saturated accelerations ``c̈_sat`` of the saturated rows (same layout as ``JS``)."""
+        # M⁻¹-orthonormal basis of the saturated rows, forward order: U[k] = u_k,
+        # W[k] = M⁻¹ u_kᵀ, F[k] = f_k.
+        self._U = np.zeros((mm, n))
+        self._W = np.zeros((mm, n))
+        self._F = np.zeros(mm)
+        self._b = np.zeros(mm)
+        self._w = np.zeros(n)
+        self._jp = np.zeros(n)
+        self._wp = np.zeros(n)
         self._NN = np.zeros((n, n))
         self._stop_acc = np.zeros(n)
+        self._Mi: FloatArray | None = None
+        self._changed = False
         self.stopped = False
         """True while the stop strategy is latched."""
 
     def release(self) -> None:
         """Release a latched stop: the next cycle runs the hierarchy again."""
         self.stopped = False
+
+    @property
+    def m_sat(self) -> int:
+        """Number of rows saturated so far in this cycle."""
+        return len(self.sat_rows)
+
+    @property
+    def Lambda_sat(self) -> FloatArray:
+        """``Λ_sat = (J_sat M⁻¹ J_satᵀ)⁻¹`` of the rows saturated in the last cycle (block order).
+
+        Computed on demand (the loop itself never forms it, see the module).
+        """
+        m = self.m_sat
+        if m == 0 or self._Mi is None:
+            return np.zeros((0, 0))
+        JS = self.JS[self.m_max - m :]
+        return np.asarray(np.linalg.inv(JS @ self._Mi @ JS.T), dtype=np.float64)
 
     def _gather(self, snap: ModelSnapshot, dt: float) -> None:
         rows = [c.compute(snap, dt) for c in self.constraints]
@@ -161,93 +214,226 @@ class SaturationLoop:
     def run(self, snap: ModelSnapshot, dt: float) -> None:
         """Run the loop for this cycle; leaves the torque (no g) and acceleration in the solver.
 
+        ``diag.iterations`` counts the passes that saturated a new row (the number of rows
+        saturated at the end); skipped redundant rows and exchanges are in `redundant_rows`
+        and `exchanges`.
+
         Args:
             snap: The snapshot.
             dt: Control period [s] (passed to the constraints' shaping).
         """
         s = self.solver
         diag = s.result.diag
+        self._Mi = snap.M_inv
         self._gather(snap, dt)
-        if self.sat_rows:
+        if self.sat_rows or self.redundant_rows or self.exchanges:
             diag.active[:] = 0.0
             self._mask[:] = 0.0
             self.sat_rows.clear()
+            self.redundant_rows.clear()
+            self.exchanges = 0
         if self.stopped:
             self._stop(snap, event=None)
             return
         s._hierarchy(snap, top=False)
         tol = self.config.tolerance
-        for _ in range(self.max_iterations):
-            j, v = self._predict(bool(self.sat_rows))
+        masked = False
+        others = 0  # passes that skipped or exchanged a row (at most one per row and kind)
+        while True:
+            j, v = self._predict(masked)
             if not v > tol:
                 break
-            diag.iterations += 1
-            m = len(self.sat_rows)
-            if m == self.m_max:
-                self._conflict(snap, j, "more saturated rows than joints")
-                return
-            k = self.m_max - 1 - m
-            self.JS[k] = self.Jc[j]
-            self.dJS[k] = self.dJc[j]
-            self.target[k] = self.hi[j] if self.ddc[j] > self.hi[j] else self.lo[j]
-            self._rS[k] = self.target[k] - self._drift[j]
-            self._mask[j] = -math.inf
-            self.sat_rows.append(j)
-            diag.active[j] = 1.0
-            if not self._saturation_level(snap, m + 1):
-                self._conflict(snap, j, "saturated rows lose rank")
-                return
-            s._hierarchy(snap, top=True)
-        else:
-            j, v = self._predict(bool(self.sat_rows))
-            if v > tol:
+            if len(self.sat_rows) >= self.max_iterations or others > 2 * self.m:
                 diag.events.append(
                     f"sjs: iteration limit {self.max_iterations} reached, row "
                     f"{self.row_names[j]} still violated by {v:.3g}"
                 )
+                break
+            masked = True
+            before = len(self.sat_rows)
+            self._changed = True
+            why = self._saturate(snap, j)
+            if why:
+                self._conflict(snap, j, why)
+                return
+            diag.iterations = len(self.sat_rows)
+            if len(self.sat_rows) == before:
+                others += 1
+            if self._changed:
+                s._hierarchy(snap, top=True)
 
-    @property
-    def m_sat(self) -> int:
-        """Number of rows saturated so far in this cycle."""
-        return len(self.sat_rows)
+    # ------------------------------------------------------------------ saturation level
 
-    def _saturation_level(self, snap: ModelSnapshot, m: int) -> bool:
-        """Add the m-th saturated row (already in ``JS[mm - m]``) to the saturation task.
-
-        ``Λ_sat = (J_sat M⁻¹ J_satᵀ)⁻¹``. For the new row ``j`` (first of the block) with
-        ``α = j M⁻¹ jᵀ``, the first diagonal entry of ``Λ_sat`` is ``1/δ``, ``δ`` the Schur
-        complement of the rows saturated before; ``δ/α = 1/(α Λ_sat,00)`` is the squared sine
-        of the M⁻¹-angle between the new row and their span. Below ``conflict_tolerance`` the
-        rows have lost rank (conflict).
+    def _saturate(self, snap: ModelSnapshot, j: int) -> str:
+        """Handle the violated row ``j``: saturate, skip or exchange it; or name a conflict.
 
         Returns:
-            False on a conflict (the solver's top state is then not updated).
+            An empty string, or the reason of a conflict.
         """
+        Mi = snap.M_inv
+        row = self.Jc[j]
+        hi_j, lo_j = float(self.hi[j]), float(self.lo[j])
+        t = hi_j if float(self.ddc[j]) > hi_j else lo_j
+        m = len(self.sat_rows)
+        w = self._w
+        np.dot(Mi, row, out=w)
+        alpha = float(np.dot(row, w))
+        if m:
+            b = self._b[:m]
+            np.dot(self._U[:m], w, out=b)
+            jp, wp = self._jp, self._wp
+            np.dot(b, self._U[:m], out=jp)
+            np.subtract(row, jp, out=jp)
+            np.dot(b, self._W[:m], out=wp)
+            np.subtract(w, wp, out=wp)
+            delta = float(np.dot(jp, wp))
+            bf = float(np.dot(b, self._F[:m]))
+        else:
+            jp, wp, delta, bf = row, w, alpha, 0.0
+        if not alpha > 0.0:  # a zero row with a violated box: nothing can move it
+            return f"row {self.row_names[j]} has a zero Jacobian"
+        # Written so that NaN counts as dependent.
+        if not delta >= self.config.conflict_tolerance * alpha:
+            implied = float(self._drift[j]) + bf
+            tol = self.config.tolerance
+            if not lo_j - tol <= implied <= hi_j + tol:
+                return self._exchange(snap, j, implied)
+            if m == self.m_max or not delta > _NEGLIGIBLE * alpha:
+                self._mask[j] = -math.inf
+                self.redundant_rows.append(j)
+                self._changed = False  # the solution is unchanged
+                return ""
+        elif m == self.m_max:
+            return "more saturated rows than joints"
+        self._append(snap, j, t, jp, wp, delta, bf)
+        return ""
+
+    def _append(
+        self, snap: ModelSnapshot, j: int, t: float, jp: FloatArray, wp: FloatArray,
+        delta: float, bf: float,
+    ) -> None:
+        """Add row ``j`` saturated at ``t`` (its M⁻¹-orthogonal part ``jp``, ``wp = M⁻¹ jpᵀ``)."""
         s = self.solver
-        i0 = self.m_max - m
-        JS = self.JS[i0:]
-        JSMi = self._JSMi[i0:]
-        np.dot(JS[0], snap.M_inv, out=JSMi[0])
-        A = self._A[m]
-        np.dot(JS, JSMi.T, out=A)
-        LS = _lapack.inv(A)
-        alpha, l00 = float(A[0, 0]), float(LS[0, 0])
-        # Written so that NaN (a singular block) fails the test.
-        if not (alpha > 1e-12 and alpha * l00 * self.config.conflict_tolerance < 1.0 and l00 > 0.0):
-            return False
-        self.Lambda_sat = LS
-        # f_sat = Λ (c̈_sat - J̇q̇ - J M⁻¹(τ_ext - ν)) (residuals set when the rows saturated):
-        # the rows hold whatever the external torque.
-        f = self._fS[i0:]
-        np.dot(LS, self._rS[i0:], out=f)
-        np.dot(f, JS, out=s._tau0)
-        np.dot(f, JSMi, out=s._a0)
+        m = len(self.sat_rows)
+        sq = math.sqrt(delta)
+        self._F[m] = (t - float(self._drift[j]) - bf) / sq
+        np.multiply(jp, 1.0 / sq, out=self._U[m])
+        np.multiply(wp, 1.0 / sq, out=self._W[m])
+        k = self.m_max - 1 - m
+        self.JS[k] = self.Jc[j]
+        self.dJS[k] = self.dJc[j]
+        self.target[k] = t
+        self._mask[j] = -math.inf
+        self.sat_rows.append(j)
+        s.result.diag.active[j] = 1.0
+        self._level(m + 1)
+
+    def _level(self, m: int) -> None:
+        """The saturation task's torque, null-space projector and acceleration for ``m`` rows."""
+        s = self.solver
+        F, U, W = self._F[:m], self._U[:m], self._W[:m]
+        np.dot(F, U, out=s._tau0)
+        np.dot(F, W, out=s._a0)
         s._a0 += s._a_nu
-        X = self._X[i0:]
-        np.dot(LS, JSMi, out=X)
-        np.dot(JS.T, X, out=self._NN)
+        np.dot(U.T, W, out=self._NN)
         np.subtract(s._eye, self._NN, out=s._N0)
-        return True
+
+    def _exchange(self, snap: ModelSnapshot, j: int, implied: float) -> str:
+        """Re-target the saturated rows so that the dependent row ``j`` fits in its box.
+
+        With ``j = Σ β_i J_i`` (``J_i`` the saturated rows, held at ``c̈_sat,i``), the row's
+        acceleration is ``c̈_implied = J̇_j q̇ + Σ β_i (c̈_sat,i - J̇_i q̇)``. Moving row ``i`` to
+        another value of its own box changes it by ``β_i Δ_i``. The gap ``g = c̈_j - c̈_implied``
+        to the nearest bound ``c̈_j`` of row ``j`` is closed by the rows with the largest
+        capacity first: each is moved at most to its opposite bound (it stays saturated there);
+        the one moved part of the way leaves the saturated set and row ``j``, saturated at
+        ``c̈_j``, takes its place (the same span, so the same ``N_sat``). If the capacity of all
+        rows is smaller than the gap, the rows genuinely conflict.
+
+        Returns:
+            An empty string after the exchange, else the reason of the conflict.
+        """
+        hi_j, lo_j = float(self.hi[j]), float(self.lo[j])
+        t = hi_j if implied > hi_j else lo_j
+        gap = t - implied
+        m = len(self.sat_rows)
+        mm = self.m_max
+        rows = list(self.sat_rows)
+        names = ", ".join(self.row_names[i] for i in rows)
+        why = (
+            f"saturated rows lose rank: row {self.row_names[j]} lies in the span of "
+            f"[{names}], which imply c̈ = {implied:.6g} outside [{lo_j:.6g}, {hi_j:.6g}]"
+        )
+        if m == 0:
+            return why
+        Mi = snap.M_inv
+        JS = self.Jc[rows]  # saturation order
+        JSMi = JS @ Mi
+        beta = _lapack.solve(JSMi @ JS.T, JSMi @ self.Jc[j])  # j = Σ β_i J_i (+ j_⊥)
+        if not np.isfinite(beta).all():
+            return why
+        targets = [float(self.target[mm - 1 - k]) for k in range(m)]
+        # Capacity of row k in the direction of the gap: the largest sign(g) β_k Δ_k over its box.
+        sign = 1.0 if gap > 0.0 else -1.0
+        caps = []
+        for k, i in enumerate(rows):
+            bk = sign * float(beta[k])
+            room = float(self.hi[i]) - targets[k] if bk > 0.0 else targets[k] - float(self.lo[i])
+            caps.append((abs(bk) * room, k))
+        caps.sort(reverse=True)
+        need = abs(gap)
+        released = -1
+        for cap, k in caps:
+            if not cap > 0.0:
+                break
+            bk = float(beta[k])
+            if cap >= need:  # part of the way: row k leaves, row j takes its place
+                targets[k] += sign * need / bk
+                released = k
+                need = 0.0
+                break
+            targets[k] = float(self.hi[rows[k]]) if sign * bk > 0.0 else float(self.lo[rows[k]])
+            need -= cap
+        if need > self.config.tolerance:
+            return why
+        if released < 0:  # every row moved to its other bound: row j is then consistent
+            self._rebuild(snap, list(zip(rows, targets, strict=True)))
+            self._mask[j] = -math.inf
+            self.redundant_rows.append(j)
+        else:
+            order = [(i, targets[k]) for k, i in enumerate(rows) if k != released]
+            order.append((j, t))
+            self._rebuild(snap, order)
+            self._mask[rows[released]] = 0.0
+        self.exchanges += 1
+        return ""
+
+    def _rebuild(self, snap: ModelSnapshot, order: list[tuple[int, float]]) -> None:
+        """Rebuild the saturation level from scratch for ``(row, c̈_sat)`` pairs, in order."""
+        diag = self.solver.result.diag
+        for i in self.sat_rows:
+            diag.active[i] = 0.0
+        self.sat_rows.clear()
+        Mi = snap.M_inv
+        for i, t in order:
+            m = len(self.sat_rows)
+            row = self.Jc[i]
+            w = self._w
+            np.dot(Mi, row, out=w)
+            if m:
+                b = self._b[:m]
+                np.dot(self._U[:m], w, out=b)
+                jp, wp = self._jp, self._wp
+                np.subtract(row, b @ self._U[:m], out=jp)
+                np.subtract(w, b @ self._W[:m], out=wp)
+                bf = float(np.dot(b, self._F[:m]))
+            else:
+                np.copyto(self._jp, row)
+                np.copyto(self._wp, w)
+                jp, wp, bf = self._jp, self._wp, 0.0
+            self._append(snap, i, t, jp, wp, float(np.dot(jp, wp)), bf)
+
+    # ------------------------------------------------------------------ stop
 
     def _conflict(self, snap: ModelSnapshot, row: int, why: str) -> None:
         names = ", ".join(self.row_names[i] for i in self.sat_rows)

@@ -225,3 +225,126 @@ def test_successive_sjs_keeps_the_higher_priority_projection(
     res = solver.solve(snap, 0.0, DT, np.zeros(7))
     assert res.diag.iterations >= 1
     check_bounds(model, q, dq, res.tau, np.zeros(7), [limits])
+
+
+def _sjs_solver(constraints: Sequence[Constraint], damping: float = 10.0) -> AugmentedProjectorSolver:
+    return AugmentedProjectorSolver(7, [JointDamping(7, damping)], constraints)
+
+
+def _moving_state(
+    model: RobotModel, rng: np.random.Generator, dq3: float, dq4: float
+) -> tuple[FloatArray, FloatArray]:
+    q, _ = random_state(model, rng)
+    dq = np.zeros(7)
+    dq[2], dq[3] = dq3, dq4  # damping 10: q̈3 = -10 dq3, q̈4 = -10 dq4
+    return q, dq
+
+
+def test_redundant_consistent_row_is_held_without_stop(model: RobotModel, rng: np.random.Generator) -> None:
+    """b = e3 / 2 + 1e-3 e4 lies (numerically) in the span of a = e3; with q̈3 held at 1 it implies
+    c̈_b = 0.5, inside its box: no conflict. It is still violated through its small e4 part, and held
+    exactly, with a bounded torque."""
+    e3, e4 = np.eye(7)[2], np.eye(7)[3]
+    a = FixedBox("a", e3[None, :], lo=[-np.inf], hi=[1.0])
+    b = FixedBox("b", (0.5 * e3 + 1e-3 * e4)[None, :], lo=[-np.inf], hi=[0.5005])
+    solver = _sjs_solver([a, b])
+    q, dq = _moving_state(model, rng, -0.5, -1.0)  # q̈3 = 5 (violates a most), q̈4 = 10
+    snap = model.update(q, dq)
+    res = solver.solve(snap, 0.0, DT, np.zeros(7))
+    assert not res.diag.stopped, res.diag.events
+    assert solver.sjs is not None
+    assert solver.sjs.sat_rows == [0, 1] and not solver.sjs.exchanges
+    ddq = check_bounds(model, q, dq, res.tau, np.zeros(7), [a, b], tol=1e-9)
+    assert ddq[2] == pytest.approx(1.0, abs=1e-9)
+    assert 0.5 * ddq[2] + 1e-3 * ddq[3] == pytest.approx(0.5005, abs=1e-9)
+    # The force along the nearly dependent direction is bounded by the task's own acceleration:
+    # q̈4 is reduced from 10 to 0.5, not driven to ~1/sine.
+    assert 0.0 < ddq[3] <= 10.0 + 1e-9
+
+
+def test_redundant_row_exactly_in_the_span_is_skipped(model: RobotModel, rng: np.random.Generator) -> None:
+    """A row with a negligible part outside the saturated span and a consistent implied c̈ is
+    skipped (no stop); it is then violated only through that part."""
+    e3, e4 = np.eye(7)[2], np.eye(7)[3]
+    a = FixedBox("a", e3[None, :], lo=[-np.inf], hi=[1.0])
+    b = FixedBox("b", (0.5 * e3 + 1e-8 * e4)[None, :], lo=[-np.inf], hi=[0.5 + 5e-8])
+    solver = _sjs_solver([a, b])
+    q, dq = _moving_state(model, rng, -0.5, -1.0)
+    res = solver.solve(model.update(q, dq), 0.0, DT, np.zeros(7))
+    assert not res.diag.stopped, res.diag.events
+    assert solver.sjs is not None
+    assert solver.sjs.sat_rows == [0] and solver.sjs.redundant_rows == [1]
+    ddq = model.forward_dynamics(q, dq, res.tau)
+    assert ddq[2] == pytest.approx(1.0, abs=1e-9)
+    assert 0.5 * ddq[2] + 1e-8 * ddq[3] - (0.5 + 5e-8) <= 1e-7  # 1e-8 · q̈4 at most
+
+
+def test_redundant_inconsistent_row_stops(model: RobotModel, rng: np.random.Generator) -> None:
+    """b nearly collinear with a, and the acceleration a's bound implies for b is outside b's
+    box: no other value of a's box helps, the rows genuinely conflict."""
+    e3, e4 = np.eye(7)[2], np.eye(7)[3]
+    a = FixedBox("a", e3[None, :], lo=[1.0], hi=[np.inf])  # q̈3 >= 1
+    b = FixedBox("b", (2.0 * e3 + 1e-3 * e4)[None, :], lo=[-np.inf], hi=[-1.0])
+    solver = _sjs_solver([a, b])
+    q, dq = _moving_state(model, rng, 0.5, 0.0)  # q̈3 = -5 violates a
+    res = solver.solve(model.update(q, dq), 0.0, DT, np.zeros(7))
+    assert res.diag.stopped
+    assert any("conflict" in e and "b[0]" in e and "span" in e for e in res.diag.events), res.diag.events
+
+
+def test_dependent_row_exchanged_for_a_saturated_row(model: RobotModel, rng: np.random.Generator) -> None:
+    """Greedy order: q̈3 <= 1 and q̈4 >= -1 are saturated first, then (q̈3 + q̈4)/10 >= 0.15 lies in
+    their span and is violated (implies 0). Moving q̈4 inside its box to 0.5 satisfies every row: the
+    loop exchanges q̈4's row for the sum row instead of stopping (the boxes are feasible)."""
+    e3, e4 = np.eye(7)[2], np.eye(7)[3]
+    r3 = FixedBox("r3", e3[None, :], lo=[-1.0], hi=[1.0])
+    r4 = FixedBox("r4", e4[None, :], lo=[-1.0], hi=[1.0])
+    rs = FixedBox("sum", (0.1 * (e3 + e4))[None, :], lo=[0.15], hi=[np.inf])
+    solver = _sjs_solver([r3, r4, rs])
+    q, dq = _moving_state(model, rng, -0.5, 0.45)  # q̈3 = 5, q̈4 = -4.5
+    res = solver.solve(model.update(q, dq), 0.0, DT, np.zeros(7))
+    assert not res.diag.stopped, res.diag.events
+    assert solver.sjs is not None
+    assert solver.sjs.exchanges == 1 and solver.sjs.sat_rows == [0, 2]
+    ddq = check_bounds(model, q, dq, res.tau, np.zeros(7), [r3, r4, rs], tol=1e-9)
+    np.testing.assert_allclose([ddq[2], ddq[3]], [1.0, 0.5], atol=1e-9)
+    assert res.diag.active.tolist() == [1.0, 0.0, 1.0]
+    # The other joints keep the damping task's accelerations (they are outside every row).
+    other = [0, 1, 4, 5, 6]
+    np.testing.assert_allclose(ddq[other], -10.0 * dq[other], atol=1e-8)
+
+
+def test_m_inverse_orthonormal_saturation_matches_eq_3_19(
+    model: RobotModel, rng: np.random.Generator
+) -> None:
+    """The saturation level built row by row equals eq. 3.19 with Λ_sat = (J_sat M⁻¹ J_satᵀ)⁻¹."""
+    limits = joint_box(model, margin=0.3, a_max=1.0)
+    wall = FrameWall("wall", "tcp", [0, 2], 7, c_min=[-0.5, 0.3], c_max=[0.5, 2.0], a_max=0.5)
+    task = FrameTask("tcp", "tcp", [0, 1, 2], 7)
+    solver = AugmentedProjectorSolver(7, [task, JointDamping(7, 2.0)], [limits, wall])
+    checked = 0
+    for _ in range(20):
+        q, dq = random_state(model, rng)
+        task.ddx = rng.normal(0.0, 5.0, 3)
+        tau_ext = rng.normal(0.0, 2.0, 7)
+        snap = model.update(q, dq)
+        res = solver.solve(snap, 0.0, DT, tau_ext)
+        sjs = solver.sjs
+        assert sjs is not None
+        m = sjs.m_sat
+        if res.diag.stopped or m == 0:
+            if res.diag.stopped:
+                sjs.release()
+            continue
+        JS = sjs.JS[sjs.m_max - m :]
+        c_sat = sjs.target[sjs.m_max - m :]
+        Mi = snap.M_inv
+        Lam = np.linalg.inv(JS @ Mi @ JS.T)
+        drift = JS @ Mi @ (tau_ext - snap.nu) + sjs.dJS[sjs.m_max - m :]
+        f = Lam @ (c_sat - drift)
+        np.testing.assert_allclose(solver._tau0, JS.T @ f, rtol=1e-9, atol=1e-9)
+        N = np.eye(7) - JS.T @ Lam @ JS @ Mi
+        np.testing.assert_allclose(solver._N0, N, atol=1e-9)
+        np.testing.assert_allclose(sjs.Lambda_sat, Lam, rtol=1e-9)
+        checked += 1
+    assert checked >= 5
