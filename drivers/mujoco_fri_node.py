@@ -216,6 +216,7 @@ class DriverNode:
         self._cmd_tau = np.zeros(self.robot.n)
         self._got = False
         self._latency_us = 0.0
+        self._recording = False
 
     # ------------------------------------------------------------------ status
 
@@ -342,9 +343,18 @@ class DriverNode:
         auto = self.setup.entry.auto_command
         next_house = 0.0
         tick = time.perf_counter()
+        pending: MonitoringMessage | None = None  # the last cycle, to record after the next publish
+
+        def after(prev: MonitoringMessage) -> None:
+            """Book-keeping of the previous cycle, done while the controller computes."""
+            if rec is not None and self._recording and rec.rows < rec.capacity:
+                self._record(rec, prev)
+            if truth_every and c.cycles % truth_every == 0:
+                truth_pub.put(bytes(truth_enc.encode(robot, robot.seq)))
+
         while not stop:
             if self.max_cycles is not None and c.commanding_cycles >= self.max_cycles:
-                return 0
+                break
             if robot.session.state == SessionState.IDLE and self._client_seen:
                 robot.connect()
                 c.connects += 1
@@ -363,6 +373,13 @@ class DriverNode:
             payload = encode_monitoring(msg, rid)
             t_pub = time.perf_counter()
             state_pub.put(payload)
+            if pending is not None:
+                after(pending)
+            now = time.perf_counter()
+            if now >= next_house:
+                next_house = now + _HOUSEKEEPING
+                presence.tick(now)
+                self._controller = watch.update(now)
             if lockstep:
                 got = self._await_lockstep(stop, msg, payload, t_pub, state_pub, inbox, presence, watch)
             else:
@@ -372,17 +389,10 @@ class DriverNode:
             self._got = got
             robot.step()
             c.cycles += 1
-            if self._first_active_t is not None:
-                if rec is not None and c.commanding_cycles < rec.capacity:
-                    self._record(rec, msg)
+            self._recording = self._first_active_t is not None
+            if self._recording:
                 c.commanding_cycles += 1
-            if truth_every and c.cycles % truth_every == 0:
-                truth_pub.put(bytes(truth_enc.encode(robot, robot.seq)))
-            now = time.perf_counter()
-            if now >= next_house:
-                next_house = now + _HOUSEKEEPING
-                presence.tick(now)
-                self._controller = watch.update(now)
+            pending = msg
             if lockstep:
                 if self._controller != PeerState.ALIVE and not got:
                     sleep_until(t_pub + dt)  # no controller: real time, not a busy loop
@@ -396,6 +406,8 @@ class DriverNode:
                     log.warning("driver loop %.1f ms behind the clock: re-synchronised", (now - tick) * 1e3)
                     tick = now
             sleep_until(tick)
+        if pending is not None:
+            after(pending)
         return 0
 
     def _take(self, msg: MonitoringMessage, sample: Any, t_pub: float, *, lockstep: bool) -> bool:

@@ -12,7 +12,8 @@ and reports the throughput against real time.
     .venv/bin/python tools/bench_cell.py                       # short: 20 s per realtime run
     .venv/bin/python tools/bench_cell.py --duration 600        # the full 10-minute runs
 
-Placements: ``none`` (not pinned), ``split`` (driver on the first CPU, controller on the
+The controller's compute time per cycle is in each run's summary (``compute_us``). Placements:
+``none`` (not pinned), ``split`` (driver on the first CPU, controller on the
 second), ``same`` (both on the first CPU), ``split-spin`` (split, and both poll before blocking).
 """
 
@@ -282,6 +283,7 @@ def main() -> int:
     ap.add_argument("--placements", default="none,split,same",
                     help="comma-separated: none, split, same, split-spin")
     ap.add_argument("--lockstep-cycles", type=int, default=5000)
+    ap.add_argument("--lockstep-placements", default="split,same", help="placements of the lockstep runs")
     ap.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "bench_cell")
     a = ap.parse_args()
@@ -310,21 +312,22 @@ def main() -> int:
             res = realtime_result(st)
             results["realtime"][f"{placement}/{solver}"] = res
             print(f"[{placement}] {solver}: {json.dumps(res)}", flush=True)
-    for solver in solvers:
-        tag = f"ls_{solver}"
-        drv_cpu, ctl_cpu, _ = placement_cpus("split")
-        cell = write_cell(tmp, a.scenario, {"kind": solver}, "lockstep", drv_cpu, ctl_cpu, 0.0, tag)
-        if check_scenario(cell):
-            results["lockstep"][solver] = {"skipped": True}
-            continue
-        st = run_cell(cell, tmp, tag, ["--cycles", str(a.lockstep_cycles)],
-                      timeout=a.lockstep_cycles * 0.05 + 120)
-        wall = st["wall_end"] - st["wall_first_active"]
-        res = {"cycles": st["commanding_cycles"], "wall_s": wall,
-               "real_time_factor": st["commanding_cycles"] * 1e-3 / wall if wall > 0 else 0.0,
-               "missed": st["missed"], "resent": st["resent"]}
-        results["lockstep"][solver] = res
-        print(f"[lockstep] {solver}: {json.dumps(res)}", flush=True)
+    for placement in a.lockstep_placements.split(","):
+        drv_cpu, ctl_cpu, _ = placement_cpus(placement)
+        for solver in solvers:
+            tag = f"ls_{placement}_{solver}"
+            cell = write_cell(tmp, a.scenario, {"kind": solver}, "lockstep", drv_cpu, ctl_cpu, 0.0, tag)
+            if check_scenario(cell):
+                results["lockstep"][f"{placement}/{solver}"] = {"skipped": True}
+                continue
+            st = run_cell(cell, tmp, tag, ["--cycles", str(a.lockstep_cycles)],
+                          timeout=a.lockstep_cycles * 0.05 + 120)
+            wall = st["wall_end"] - st["wall_first_active"]
+            res = {"cycles": st["commanding_cycles"], "wall_s": wall,
+                   "real_time_factor": st["commanding_cycles"] * 1e-3 / wall if wall > 0 else 0.0,
+                   "missed": st["missed"], "resent": st["resent"]}
+            results["lockstep"][f"{placement}/{solver}"] = res
+            print(f"[lockstep {placement}] {solver}: {json.dumps(res)}", flush=True)
     results["load_avg_end"] = os.getloadavg()
     path = a.out / "results.json"
     path.write_text(json.dumps(results, indent=2))

@@ -3,10 +3,10 @@
 It never sits in a control loop: it reads ``<cell>/*/fri/state`` and ``<cell>/*/control/diag``
 from ring channels (a slow monitor drops its own oldest samples, it never pushes back on the
 publishers), keeps states decimated to ``rate_hz``, and every ``batch_s`` sends each time series
-as one ``send_columns`` batch. The 3D scene (link capsules, skeleton, TCP trail) is logged at
-``SCENE_HZ``. The recording is flushed every ``flush_s`` and disconnected on SIGTERM/SIGINT, so
-an ``.rrd`` file is complete after a clean stop and keeps everything up to the last flush after
-a hard kill.
+as one ``send_columns`` batch. The 3D scene (link capsules, skeleton, TCP trail, Cartesian
+walls of the controller's constraints) is logged at ``SCENE_HZ``. The recording is flushed every
+``flush_s`` and disconnected on SIGTERM/SIGINT, so an ``.rrd`` file is complete after a clean
+stop and keeps everything up to the last flush after a hard kill.
 
 Outputs: ``rrd`` (a file; the default when no display exists), ``spawn`` (starts a viewer bound
 to 127.0.0.1 and streams to it), ``connect`` (streams to a running viewer's URL).
@@ -38,7 +38,7 @@ from service.bus.session import close_session, open_session, undeclare
 from service.config.cell import CellConfig, RobotSetup, load_robot_setup
 from service.errors import PhriError
 from service.model.robot_model import RobotModel
-from service.monitor.scene import RobotScene
+from service.monitor.scene import RobotScene, plate_pose, walls_of
 from service.nodes.diag import decode_diag
 from service.nodes.process import StopFlag
 
@@ -186,6 +186,11 @@ class MonitorNode:
             raise PhriError(f"monitor: unknown output {self.output!r} (rrd, spawn, connect, auto)")
         self.stream.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for name, rs in self.robots.items():
+            for wall in walls_of(list(rs.setup.scenario.controller.constraints)):
+                centre, quat = plate_pose(wall.normal, wall.offset)
+                plate = rr.Boxes3D(centers=[centre], half_sizes=[[0.6, 0.6, 0.002]], quaternions=[quat],
+                                   colors=[[255, 120, 0, 60]], fill_mode="solid")
+                self.stream.log(f"world/{name}/walls/{wall.name}", plate, static=True)
             for i in range(len(rs.q_min)):
                 self.stream.log(f"{name}/joints/q_min/{i}", rr.SeriesLines(names=f"q{i} min", widths=0.5),
                                 static=True)

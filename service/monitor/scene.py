@@ -86,3 +86,41 @@ class RobotScene:
             self.translations[i] = pose.translation - pose.rotation[:, 2] * (0.5 * cap.length)
             self.quaternions[i] = pin.Quaternion(pose.rotation).coeffs()
         return pts, pts[-1].copy()
+
+
+@dataclass(frozen=True, slots=True)
+class Wall:
+    """A Cartesian wall ``nᵀ p = offset`` drawn as a thin square plate."""
+
+    name: str
+    normal: FloatArray
+    offset: float
+
+
+def walls_of(constraints: list[object]) -> list[Wall]:
+    """The planes of the ``cartesian_wall`` constraint configs among ``constraints``."""
+    out: list[Wall] = []
+    for c in constraints:
+        if getattr(c, "kind", None) != "cartesian_wall":
+            continue
+        axis = getattr(c, "axis", None)
+        normal = getattr(c, "normal", None)
+        if axis is not None:
+            n = np.eye(3)[{"x": 0, "y": 1, "z": 2}[axis]]
+        elif normal is not None:
+            n = np.asarray(normal, dtype=float)
+            n = n / np.linalg.norm(n)
+        else:
+            continue
+        for side in ("min", "max"):
+            v = getattr(c, side, None)
+            if v is not None:
+                out.append(Wall(f"{getattr(c, 'name', 'wall')}_{side}", n, float(v)))
+    return out
+
+
+def plate_pose(normal: FloatArray, offset: float) -> tuple[FloatArray, FloatArray]:
+    """Centre [m] and quaternion (xyzw) of a plate whose local z is ``normal``, at ``normal·offset``."""
+    z = np.array([0.0, 0.0, 1.0])
+    q = pin.Quaternion.FromTwoVectors(z, np.asarray(normal, dtype=float))
+    return normal * offset, np.asarray(q.coeffs())

@@ -108,6 +108,7 @@ class ControllerNode:
         self._last_msg: MonitoringMessage | None = None
         self._compute_max = 0.0
         self._reply_max = 0.0
+        self._failures_seen = 0
         self._driver = PeerState.UNKNOWN
         self.errors: list[str] = []
 
@@ -369,6 +370,9 @@ class ControllerNode:
                 flags |= DiagFlags.STOPPED
         for i, task in enumerate(ctrl.tasks):
             enc.task_error[i] = float(np.linalg.norm(task._terms.error))
+        if ctrl.status.solver_failures != self._failures_seen:
+            self._failures_seen = ctrl.status.solver_failures
+            flags |= DiagFlags.SOLVER_FAILED
         commanding = ctrl.commanding and not (flags & DiagFlags.STALE)
         if commanding:
             flags |= DiagFlags.COMMANDING

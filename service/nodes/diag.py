@@ -46,7 +46,7 @@ class DiagFlags(IntFlag):
     STALE = 4
     """The state stream was stale (gap) before this message."""
     SOLVER_FAILED = 8
-    """The solver failed this cycle; the fallback command was sent."""
+    """The solver failed since the previous diagnostics; the fallback command was sent."""
 
 
 COUNTERS = ("cycles", "late", "solver_failures", "clamped", "rejected", "skipped", "stale")

@@ -3,11 +3,12 @@
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 
 import rerun.chunk as rc
-from cell_helpers import processes, wait_for, write_cell
+from cell_helpers import endpoints, processes, wait_for, write_cell
 
 
 def _status(cell):
@@ -71,3 +72,20 @@ def test_up_refuses_a_bad_cell_before_starting_anything(tmp_path):
                        timeout=60)
     assert p.returncode == 2
     assert "unknown_key: unknown key" in p.stderr and "started" not in p.stderr
+
+
+def test_processes_exit_2_with_a_clear_message_on_bad_config(tmp_path):
+    cell = write_cell(tmp_path, mode="lockstep")
+    phri = [sys.executable, "-m", "service.cli"]
+    for role in ("driver", "controller"):
+        args = [*phri, role, str(cell), "--robot", "nope"]
+        p = subprocess.run(args, capture_output=True, text=True, timeout=60)
+        assert p.returncode == 2 and "no robot 'nope'" in p.stderr, (role, p.stderr)
+    # the driver's port is taken: a clear bus error, not a traceback
+    host, port = endpoints(cell)["driver"].removeprefix("tcp/").split(":")
+    with socket.socket() as s:
+        s.bind((host, int(port)))
+        s.listen()
+        p = subprocess.run([*phri, "driver", str(cell)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "cannot open the Zenoh session" in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr
