@@ -6,7 +6,7 @@
 name: ch5_scan_smooth
 description: Thesis 5.2.1 model 1 - TIMC spiral scan on the smooth phantom, no interaction
 robot: ../robots/iiwa14/robot.yaml
-duration: 12.0
+duration: 9.0
 initial:
   q: {deg: [0.0, 55.0, 0.0, -82.6, 0.0, 42.5, 0.0]}
 sim:
@@ -26,7 +26,7 @@ controller:
       s_tr: 0.08
       stiffness: 400.0
       damping: 40.0
-      orientation: {axes: tool_axis, stiffness: 400.0, damping: 40.0, max_speed: 3.0}
+      orientation: {axes: tool_axis, stiffness: 400.0, damping: 40.0, max_speed: 1.0}
     - kind: joint_posture
       name: posture
       impedance: iwis

@@ -108,8 +108,8 @@ class TimcPhantomPathConfig(StrictModel):
     radius: float = Field(default=0.08, gt=0.0)
     height: float = Field(default=0.045, gt=0.0)
     n_w: int = Field(default=400, ge=2)
-    turns: float = Field(default=5.0, gt=0.0)
-    r_min: float = Field(default=0.004, ge=0.0)
+    turns: float = Field(default=3.0, gt=0.0)
+    r_min: float = Field(default=0.006, ge=0.0)
     r_max: float = Field(default=0.045, gt=0.0)
     outward: bool = True
     seed: int = 3

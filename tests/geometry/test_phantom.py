@@ -74,7 +74,8 @@ def test_noisy_variant_has_holes_and_abrupt_normals(smooth, noisy) -> None:  # t
     seg = np.linalg.norm(np.diff(p_n.points, axis=0), axis=1)
     assert seg.max() > 2.5 * np.median(seg)  # uneven spacing at the holes
     def jump(p: ScanPath) -> np.ndarray:
-        return np.degrees(np.arccos(np.clip(np.sum(p.normals[1:] * p.normals[:-1], axis=1), -1, 1)))
+        c = np.clip(np.sum(p.normals[1:] * p.normals[:-1], axis=1), -1, 1)
+        return np.asarray(np.degrees(np.arccos(c)))
 
     assert jump(p_s).max() < 3.0
     assert jump(p_n).max() > 30.0
