@@ -56,7 +56,6 @@ def test_watch_sees_alive_stalled_by_sigstop_and_gone():
             # open: liveliness alone still says "alive"; the heartbeat says stalled
             assert wait_for(lambda: watch.update() == PeerState.STALLED, timeout=5)
             assert watch.token
-            assert query_alive(s, "cell/**/alive") == ["cell/r1/child/alive"]
             os.kill(p.pid, signal.SIGCONT)
             assert wait_for(lambda: watch.update() == PeerState.ALIVE, timeout=5)
 

@@ -12,7 +12,9 @@ from cell_helpers import client, endpoints, processes, wait_for, write_cell
 
 from drivers.fri.protocol import CommandMessage
 from drivers.fri.wire import encode_command
-from service.bus.presence import query_alive, query_status
+from service.bus.heartbeat import PeerState, PeerWatch
+from service.bus.keys import ProcessKeys
+from service.bus.presence import query_status
 from service.config.robot import load_robot_config
 
 ROBOT = load_robot_config(os.path.join(os.path.dirname(__file__), "../../configs/robots/iiwa14/robot.yaml"))
@@ -141,19 +143,22 @@ def test_sigstopped_controller_is_detected_by_heartbeat(tmp_path):
         drv = start("driver", ["driver", str(cell)], tmp_path)
         ctl = start("controller", ["controller", str(cell)], tmp_path)
         assert wait_for(_driver_commanding(s, 100), timeout=60), drv.log() + ctl.log()
+        watch = PeerWatch(s, ProcessKeys("cell/iiwa/controller"), timeout=0.25)
+        assert wait_for(lambda: watch.update() == PeerState.ALIVE and watch.token, timeout=10)
         ctl.signal(signal.SIGSTOP)
         try:
             stalled = wait_for(lambda: (st := _status(s, "driver")) and st["controller"] == "STALLED" and st,
                                timeout=30)
             assert stalled, drv.log()
             assert stalled["robot_counters"]["missed"] >= 0
-            # liveliness alone still reports the stopped controller as present
-            assert "cell/iiwa/controller/alive" in query_alive(s, "cell/**/alive", timeout=0.5)
+            # liveliness alone still reports the stopped controller as present; its heartbeat does not
+            assert watch.token and watch.update() == PeerState.STALLED
             # lockstep did not hang on it: the cycles ran on, missed, and the session ended
             ended = wait_for(_driver_locked(s), timeout=30)
             assert ended and ended["safety_state"] == "STOP1", (ended, drv.log())
         finally:
             ctl.signal(signal.SIGCONT)
+            watch.close()
         assert wait_for(_driver_commanding(s), timeout=60), drv.log() + ctl.log()
         assert _status(s, "driver")["controller"] == "ALIVE"
 

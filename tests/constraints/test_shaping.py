@@ -356,3 +356,41 @@ def test_pushed_past_the_limit_returns_smoothly(side: float) -> None:
     assert first.min() >= 1.0 - 1e-9
     inward = 1.0 - c.min(axis=0)
     assert (inward <= 0.05 * (side * c0 - 1.0)).all()
+
+
+@pytest.mark.parametrize("dt", [1e-3, 5e-3])
+def test_matches_the_reference_implementation(dt: float) -> None:
+    """The per-cycle form agrees with the step-by-step first implementation on random rows,
+    with missing position limits, infinite velocity/acceleration limits and activation."""
+    from shaping_reference import reference_shape_box
+
+    rng = np.random.default_rng(11)
+    m = 6000
+    c_min = rng.uniform(-2, 0, m)
+    c_max = c_min + rng.uniform(1e-3, 3, m)
+    c_min[rng.random(m) < 0.15] = -math.inf
+    c_max[rng.random(m) < 0.15] = math.inf
+    both = ~np.isfinite(c_min) & ~np.isfinite(c_max)
+    c_min[both] = -1.0  # make_limits needs a finite pair or one side
+    v_max = np.where(rng.random(m) < 0.1, math.inf, rng.uniform(0, 3, m))
+    a_max = np.where(rng.random(m) < 0.1, math.inf, rng.uniform(0.1, 20, m))
+    a_min = np.where(rng.random(m) < 0.1, -math.inf, -rng.uniform(0.1, 20, m))
+    act = np.where(rng.random(m) < 0.5, math.inf, rng.uniform(0, 5, m))
+    lim = make_limits(m, c_min=c_min, c_max=c_max, v_min=-rng.uniform(0, 3, m), v_max=v_max,
+                      a_min=a_min, a_max=a_max, recovery_rate=rng.uniform(1, 100, m),
+                      braking_fraction=rng.uniform(0.1, 1.0, m), activation=act)
+    lo_c = np.where(np.isfinite(c_min), c_min, -3.0)
+    hi_c = np.where(np.isfinite(c_max), c_max, 3.0)
+    c = rng.uniform(lo_c - 1, hi_c + 1)
+    dc = rng.uniform(-10, 10, m)
+    lo, hi = shape_box(c, dc, lim, dt)
+    # The reference applies "no position limit -> inactive" to every such side as soon as any
+    # row has a finite activation; the documented rule (and the new form) is per row.
+    per_row = np.isfinite(lim.activation)
+    for sel in (per_row, ~per_row):
+        sub = make_limits(int(sel.sum()), **{k: getattr(lim, k)[sel] for k in lim._fields})
+        r_lo, r_hi = reference_shape_box(c[sel], dc[sel], sub, dt)
+        for new, ref in ((lo[sel], r_lo), (hi[sel], r_hi)):
+            np.testing.assert_array_equal(np.isinf(new), np.isinf(ref))
+            fin = np.isfinite(ref)
+            np.testing.assert_allclose(new[fin], ref[fin], rtol=1e-9, atol=1e-9)

@@ -156,7 +156,13 @@ def test_scaling_is_one_when_feasible_and_below_one_only_when_torque_blocks(
         # The direction is kept: the real task acceleration is s times the commanded one.
         np.testing.assert_allclose(task_acc(snap, task, aba(model, snap, res.tau)), s * task.ddx, atol=1e-6)
         # s < 1 exactly when s = 1 is infeasible under the same limits.
-        full = DCTSSolver(7, [task], config=DCTSConfig(torque_max=limits, scaling_min=1.0))
+        full = DCTSSolver(
+            7,
+            [task],
+            config=DCTSConfig.model_validate(
+                {"torque_max": limits, "scaling_min": 1.0, "relaxed": {"enabled": False}}
+            ),
+        )
         if s < 1.0 - 1e-6:
             blocked += 1
             assert tight.torque_active.any()
@@ -254,6 +260,39 @@ def test_infeasible_problem_raises_and_the_solver_recovers(
     box.hi = np.array([np.inf, np.inf])
     ref, _ = algorithm1(snap, tasks)
     assert rel(solver.solve(snap, 0.0, DT, ZERO).tau, ref, snap) <= 1e-6
+
+
+def test_task_into_a_wall_falls_back_to_least_squares_within_the_limits(
+    model: RobotModel, rng: np.random.Generator
+) -> None:
+    # A floor demands an upward tcp acceleration the command cannot give at any scale (it is
+    # horizontal: the scaled task keeps the vertical acceleration at zero), so the exact problem
+    # has no solution; the fallback keeps the box and the torque limits and reports it.
+    task = FrameTask("position", "tcp", [0, 1, 2], 7)
+    task.ddx = np.array([5.0, 0.0, 0.0])
+    relaxed = 0
+    for _ in range(5):
+        q, dq = random_state(model, rng)
+        snap = model.update(q, dq)
+        fs = snap.frame("tcp")
+        up = 2.0  # c̈_z = J_z q̈ + J̇_z q̇ >= 2 m/s²
+        floor = FixedBox("floor", fs.J[2:3].copy(), [up - fs.dJdq[2]], [np.inf])
+        solver = DCTSSolver(7, [task, JointDamping(7, 5.0)], [floor], config=DCTSConfig(torque_max=150.0))
+        res = solver.solve(snap, 0.0, DT, ZERO)
+        ddq = aba(model, snap, res.tau)
+        assert fs.J[2] @ ddq + fs.dJdq[2] >= up - 1e-6
+        assert (np.abs(res.tau) <= 150.0 + 1e-6).all()
+        if solver.relaxed_active:
+            relaxed += 1
+            assert any("relaxed" in e for e in res.diag.events)
+        else:
+            assert res.diag.scaling[0] < 1.0
+    assert relaxed == 5
+    strict = DCTSSolver(
+        7, [task], [floor], config=DCTSConfig.model_validate({"torque_max": 150.0, "relaxed": {"enabled": False}})
+    )
+    with pytest.raises(SolverError, match="not solved"):
+        strict.solve(snap, 0.0, DT, ZERO)
 
 
 def test_joint_space_task_only_last(model: RobotModel) -> None:

@@ -191,3 +191,29 @@ def test_augmented_projectors_report_a_conflict(model: RobotModel, rng: np.rando
     proj.update([J[:3], J[1:3]], snap.M_inv)  # the second task repeats rows of the first
     assert proj.rank_loss
     assert not proj.keep[1].any()
+
+
+@pytest.mark.parametrize(
+    ("kind", "cls"),
+    [
+        ("qp_weighted", "WeightedQPSolver"),
+        ("qp_strict", "StrictQPSolver"),
+        ("ghc", "GHCSolver"),
+        ("dcts", "DCTSSolver"),
+    ],
+)
+def test_factory_builds_the_qp_solvers(
+    model: RobotModel, rng: np.random.Generator, kind: str, cls: str
+) -> None:
+    from pydantic import TypeAdapter
+
+    from service.solvers.factory import SolverConfig, build_solver
+
+    cfg = TypeAdapter(SolverConfig).validate_python({"kind": kind, "torque_max": 80.0})
+    task = FrameTask("position", "tcp", [0, 1, 2], 7)
+    task.ddx = rng.normal(size=3)
+    solver = build_solver(cfg, 7, [task], [])
+    assert type(solver).__name__ == cls
+    q, dq = random_state(model, rng)
+    res = solver.solve(model.update(q, dq), 0.0, 1e-3, np.zeros(7))
+    assert np.isfinite(res.tau).all() and (np.abs(res.tau) <= 80.0 + 1e-6).all()
