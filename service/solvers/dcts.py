@@ -39,6 +39,14 @@ objective to ``sᵢ``, ``γ · 2 ẍᵢᵀ Λ̂ᵢ ẍᵢ`` at most. Higher prio
 ``w₁ ≫ w₂ ≫ …`` (the printed "``wᵢ ≫ wᵢ₋₁``" inverts the index order); as the thesis notes,
 finite weights give a strict order only as long as the task forces ``Λᵢ ẍᵢ`` of the levels do
 not differ by more than the weight ratio.
+
+One factor scales a whole task: a task whose command points into an active limit is scaled as a
+whole and coasts (``s = 0`` keeps its task acceleration at zero in every coordinate). Give the
+limited coordinate its own, lower-priority task (e.g. ``[x, z]`` above ``[y]`` against a wall
+``y <= y_max``) to keep the others tracking. A cycle where no scaling meets the limits (the
+command cannot be turned into the acceleration a limit demands) solves the relaxed problem:
+the same objective with the task rows as priority-weighted least squares under the same limits,
+reported by an event and `DCTSSolver.relaxed_active`. Only conflicting limits raise.
 """
 
 from __future__ import annotations
@@ -50,12 +58,33 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
+from service.config.base import StrictModel
 from service.constraints.base import Constraint
-from service.errors import ConfigError
+from service.errors import ConfigError, SolverError
 from service.model.snapshot import FloatArray, ModelSnapshot
 from service.solvers.qp_common import AugmentedProjectors, DenseQP, ProxQPSettings, QPOptions, QPSolverBase
 from service.solvers.singular import SingularityConfig
 from service.tasks.base import Task
+
+
+class RelaxedConfig(StrictModel):
+    """The fallback of a cycle whose exact DCTS problem has no solution (or is not solved).
+
+    A task whose commanded acceleration points into an active limit cannot always be saved by
+    scaling it (a scaled acceleration keeps its direction); the cycle then solves DCTS with the
+    task rows as priority-weighted least squares under the same torque and constraint limits,
+    and raises an event. Only when the limits themselves conflict does the solver raise.
+
+    Attributes:
+        enabled: Use the fallback; False: raise `SolverError` at once.
+        weight: Weight of the lowest-priority task's squared residual (times ``scaling_ratio``
+            per level above), relative to the scaled acceleration energy.
+        qp: ProxSuite settings of the fallback problem.
+    """
+
+    enabled: bool = True
+    weight: float = Field(default=1.0, gt=0.0)
+    qp: ProxQPSettings = Field(default_factory=ProxQPSettings)
 
 
 class DCTSConfig(QPOptions):
@@ -77,7 +106,10 @@ class DCTSConfig(QPOptions):
             [1/kg, 1/(kg m²)].
         singularity: Smooth inversion of the projected inertia for IWIS tasks (eq. 2.36-2.38).
         qp: ProxSuite settings; the default absolute tolerance is 1e-10 here, for the torque to
-            match the projector solution to better than 1e-6 despite ``γ``.
+            match the projector solution to better than 1e-6 despite ``γ``, and at most 40
+            iterations (a warm-started cycle takes 2-9) so that a cycle without exact solution
+            reaches the fallback quickly.
+        relaxed: The fallback of a cycle without exact solution.
     """
 
     kind: Literal["dcts"] = "dcts"
@@ -88,7 +120,8 @@ class DCTSConfig(QPOptions):
     scaling_min: float | None = None
     rank_threshold: float = Field(default=1e-3, gt=0.0)
     singularity: SingularityConfig = Field(default_factory=SingularityConfig)
-    qp: ProxQPSettings = Field(default_factory=lambda: ProxQPSettings(eps_abs=1e-10))
+    qp: ProxQPSettings = Field(default_factory=lambda: ProxQPSettings(eps_abs=1e-10, max_iter=40))
+    relaxed: RelaxedConfig = Field(default_factory=lambda: RelaxedConfig())
 
 
 class DCTSSolver(QPSolverBase):
@@ -138,13 +171,20 @@ class DCTSSolver(QPSolverBase):
         self.m_eq = sum(self.tasks[i].dim for i in self.op)
         n, m = nv, self.rows.m
         self.qp = DenseQP(n + p, self.m_eq, n + m + p, cfg.qp, "dcts")
+        # The relaxed problem of a cycle without exact solution: tasks as weighted least squares.
+        self.relaxed: DenseQP | None = (
+            DenseQP(n, 0, n + m, cfg.relaxed.qp, "dcts relaxed") if cfg.relaxed.enabled else None
+        )
+        self.relaxed_active = False
+        self._Wrow = np.zeros(self.m_eq)
+        self._WJ = np.zeros((self.m_eq, n))
+        self._rr = np.zeros(self.m_eq)
         expo = np.arange(p - 1, -1, -1, dtype=float)
         self.w = cfg.scaling_weight * cfg.scaling_ratio**expo
         self.rho = cfg.scaling_penalty * cfg.scaling_ratio**expo
         self.projectors = AugmentedProjectors(n, [self.tasks[i].dim for i in self.op], cfg.rank_threshold)
         self.scaling = np.ones(p)
         self.rank_loss = False
-        self._Jop = np.zeros((self.m_eq, n))
         self._Hq = np.zeros((n, n))
         self._gq = np.zeros(n)
         self._MiJT = np.zeros((n, self.m_eq))
@@ -154,6 +194,8 @@ class DCTSSolver(QPSolverBase):
         for i in self.op:
             self._eq_slices.append(slice(off, off + self.tasks[i].dim))
             off += self.tasks[i].dim
+        for j, sl in enumerate(self._eq_slices):
+            self._Wrow[sl] = cfg.relaxed.weight * cfg.scaling_ratio ** (p - 1 - j)
         qp = self.qp
         # Constant parts: the s rows of the inequalities and the s block of the objective.
         s_lo = -math.inf if cfg.scaling_min is None else cfg.scaling_min
@@ -172,11 +214,9 @@ class DCTSSolver(QPSolverBase):
         """
         if self.m_eq > self.nv:
             return False
-        tb = self.task_rows
-        for i, sl in zip(self.op, self._eq_slices, strict=True):
-            self._Jop[sl] = tb.J[tb.slices[i]]
-        np.dot(snap.M_inv, self._Jop.T, out=self._MiJT)
-        np.dot(self._Jop, self._MiJT, out=self._G)
+        J = self.task_rows.J[: self.m_eq]  # the operational tasks are the first rows
+        np.dot(snap.M_inv, J.T, out=self._MiJT)
+        np.dot(J, self._MiJT, out=self._G)
         return bool(np.linalg.eigvalsh(self._G)[0] > self.config.rank_threshold)
 
     def _solve_qp(self, snap: ModelSnapshot, t: float, dt: float) -> FloatArray:
@@ -196,18 +236,25 @@ class DCTSSolver(QPSolverBase):
                 if tb.iwis[i]:
                     tb.iwis_acceleration(i, proj.G[j])
             np.subtract(tb.ddx, tb.drift, out=tb.target)
-        A[:, n:] = 0.0
-        for j, (i, sl) in enumerate(zip(self.op, self._eq_slices, strict=True)):
-            ts = tb.slices[i]
-            if general and not self.projectors.keep[j].all():
-                V = self.projectors.V[j] * self.projectors.keep[j]  # dropped directions -> 0 = 0
-                A[sl, :n] = V.T @ tb.J[ts]
-                A[sl, n + j] = -(V.T @ tb.ddx[ts])
-                b[sl] = -(V.T @ tb.drift[ts])
-            else:
-                A[sl, :n] = tb.J[ts]
-                A[sl, n + j] = -tb.ddx[ts]
-                np.negative(tb.drift[ts], out=b[sl])
+        me = self.m_eq
+        if general and self.rank_loss:
+            for j, (i, sl) in enumerate(zip(self.op, self._eq_slices, strict=True)):
+                ts = tb.slices[i]
+                if self.projectors.keep[j].all():
+                    A[sl, :n] = tb.J[ts]
+                    A[sl, n + j] = -tb.ddx[ts]
+                    np.negative(tb.drift[ts], out=b[sl])
+                else:
+                    V = self.projectors.V[j] * self.projectors.keep[j]  # dropped directions -> 0 = 0
+                    A[sl, :n] = V.T @ tb.J[ts]
+                    A[sl, n + j] = -(V.T @ tb.ddx[ts])
+                    b[sl] = -(V.T @ tb.drift[ts])
+        else:
+            # Uᵢ = I: the rows are the operational tasks' rows (the first ``me`` rows of the stack).
+            A[:, :n] = tb.J[:me]
+            np.negative(tb.drift[:me], out=b)
+            for j, sl in enumerate(self._eq_slices):
+                A[sl, n + j] = -tb.ddx[sl]
         H, g = qp.H, qp.g
         Hq, gq = self._Hq, self._gq
         gam = cfg.energy_scale
@@ -224,12 +271,64 @@ class DCTSSolver(QPSolverBase):
         H[:n, :n] = Hq
         g[:n] = gq
         self._fill_inequalities(qp, None, snap.M)
-        x = qp.solve()
+        diag = self.result.diag
+        self.relaxed_active = False
+        try:
+            x = qp.solve()
+        except SolverError as exc:
+            if self.relaxed is None:
+                raise
+            self.qp_us += qp.solve_us
+            diag.iterations += qp.iterations
+            return self._solve_relaxed(snap, self.relaxed, str(exc))
         self.qp_us += qp.solve_us
-        self.result.diag.iterations += qp.iterations
+        diag.iterations += qp.iterations
         np.copyto(self.scaling, x[n : n + p])
-        sc = self.result.diag.scaling
+        sc = diag.scaling
         sc[:] = 1.0
         for j, i in enumerate(self.op):
             sc[i] = x[n + j]
         return x[:n]
+
+    def _solve_relaxed(self, snap: ModelSnapshot, rq: DenseQP, reason: str) -> FloatArray:
+        """The cycle's tasks as priority-weighted least squares under the same limits.
+
+        ``min γ E + Σᵢ Wᵢ ‖Uᵢᵀ (Jᵢ q̈_τ - rᵢ)‖²`` subject to the torque and constraint rows, with
+        ``E`` the objective of the exact problem (Gauss or the joint-space task) and
+        ``Wᵢ = relaxed.weight · ratio^(p-i)``. Raises an event; ``diag.scaling`` then holds the
+        least-squares factor of each task.
+
+        Args:
+            snap: Snapshot.
+            rq: The fallback QP.
+            reason: Why the exact problem failed (for the event).
+
+        Raises:
+            SolverError: If the limits themselves cannot be met (conflicting constraints).
+        """
+        n = self.nv
+        A, b = self.qp.A, self.qp.b
+        # The task rows at s = 1: A[:, :n] q̈ = b - A[:, n:] 1.
+        np.subtract(b, A[:, n:].sum(axis=1), out=self._rr)
+        np.multiply(A[:, :n], self._Wrow[:, None], out=self._WJ)
+        np.dot(A[:, :n].T, self._WJ, out=rq.H)
+        rq.H *= 2.0
+        rq.H += self._Hq
+        np.dot(self._WJ.T, self._rr, out=rq.g)
+        rq.g *= -2.0
+        rq.g += self._gq
+        self._fill_inequalities(rq, None, snap.M)
+        try:
+            x = rq.solve()
+        finally:
+            self.qp_us += rq.solve_us
+            self.result.diag.iterations += rq.iterations
+        self.relaxed_active = True
+        diag = self.result.diag
+        diag.events.append(f"dcts: tasks relaxed to least squares ({reason})")
+        self.task_rows.effective_scaling(x, diag.scaling)
+        for j, i in enumerate(self.op):
+            self.scaling[j] = diag.scaling[i]
+        if self.joint_objective:
+            diag.scaling[-1] = 1.0
+        return x

@@ -19,12 +19,22 @@ from pydantic import Field
 from service.constraints.base import Constraint
 from service.solvers.augmented import AugmentedConfig, AugmentedProjectorSolver
 from service.solvers.base import Solver
+from service.solvers.dcts import DCTSConfig, DCTSSolver
 from service.solvers.firas import FirasConfig, FirasSolver
+from service.solvers.ghc import GHCConfig, GHCSolver
+from service.solvers.qp_strict import StrictQPConfig, StrictQPSolver
+from service.solvers.qp_weighted import WeightedQPConfig, WeightedQPSolver
 from service.solvers.successive import SuccessiveConfig, SuccessiveProjectorSolver
 from service.tasks.base import Task
 
 SolverConfig = Annotated[
-    SuccessiveConfig | AugmentedConfig | FirasConfig,
+    SuccessiveConfig
+    | AugmentedConfig
+    | FirasConfig
+    | WeightedQPConfig
+    | StrictQPConfig
+    | GHCConfig
+    | DCTSConfig,
     Field(discriminator="kind"),
 ]
 """Any solver configuration, selected by its ``kind`` key."""
@@ -50,4 +60,12 @@ def build_solver(
         return SuccessiveProjectorSolver(nv, tasks, constraints, config=cfg)
     if isinstance(cfg, AugmentedConfig):
         return AugmentedProjectorSolver(nv, tasks, constraints, config=cfg)
+    if isinstance(cfg, WeightedQPConfig):
+        return WeightedQPSolver(nv, tasks, constraints, config=cfg)
+    if isinstance(cfg, StrictQPConfig):
+        return StrictQPSolver(nv, tasks, constraints, config=cfg)
+    if isinstance(cfg, GHCConfig):
+        return GHCSolver(nv, tasks, constraints, config=cfg)
+    if isinstance(cfg, DCTSConfig):
+        return DCTSSolver(nv, tasks, constraints, config=cfg)
     return FirasSolver(nv, tasks, constraints, config=cfg)

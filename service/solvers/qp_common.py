@@ -66,14 +66,21 @@ class ProxQPSettings(StrictModel):
         eps_infeasible: Tolerance of ProxSuite's primal and dual infeasibility certificates. Its
             default (1e-4) reported feasible DCTS problems with large multipliers infeasible; an
             infeasible problem that is not certified ends at ``max_iter``.
+        rho: ProxSuite's proximal parameter (its default 1e-6 exceeds the smallest curvature of
+            the scaled DCTS objective and made warm-started solves wander: up to hundreds of
+            iterations and a false infeasibility verdict in a 2 s run; 1e-10: at most 9).
         warm_start: Start every solve from the previous cycle's solution.
+        cold_retry: After a failed warm-started solve, solve once more from a cold start in the
+            same cycle; only a cold solve declares a problem infeasible.
     """
 
     eps_abs: float = Field(default=1e-9, gt=0.0)
     eps_rel: float = Field(default=0.0, ge=0.0)
     max_iter: int = Field(default=100, ge=1)
     eps_infeasible: float = Field(default=1e-9, gt=0.0)
+    rho: float = Field(default=1e-10, gt=0.0)
     warm_start: bool = True
+    cold_retry: bool = True
 
 
 class QPOptions(StrictModel):
@@ -183,8 +190,9 @@ class DenseQP:
     ``min ½ xᵀ H x + gᵀ x  s.t.  A x = b,  l <= C x <= u``. The problem data live in the public
     buffers ``H, g, A, b, C, l, u`` (fill them in place, unused rows at ±inf); `solve` passes
     them to ProxSuite: ``init`` on the first call, ``update`` without a new preconditioner
-    afterwards, then ``solve`` from the previous solution. After a failure the results are
-    cleared and the next call initialises cold (a warm start from an infeasible result fails).
+    afterwards, then ``solve`` from the previous solution. A failed warm-started solve is repeated
+    once from a cold ``init`` (``cold_retry``); after a failure the results are cleared and the
+    next call initialises cold (a warm start from an infeasible result fails).
 
     Args:
         n: Number of variables.
@@ -196,7 +204,7 @@ class DenseQP:
     Attributes:
         x: Solution of the last successful solve, shape (n,).
         z: Inequality multipliers of the last successful solve, shape (n_in,).
-        iterations: Iterations of the last solve.
+        iterations: Iterations of the last solve (of the retry, if there was one).
         solve_us: Wall time of the last ``update`` + ``solve`` [µs].
     """
 
@@ -222,6 +230,7 @@ class DenseQP:
         s.max_iter = settings.max_iter
         s.eps_primal_inf = settings.eps_infeasible
         s.eps_dual_inf = settings.eps_infeasible
+        s.default_rho = settings.rho
         s.verbose = False
         s.initial_guess = (
             proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
@@ -229,10 +238,25 @@ class DenseQP:
             else proxqp.InitialGuess.NO_INITIAL_GUESS
         )
         self._fresh = True
+        self._cold_retry = settings.cold_retry
+        self.retries = 0
+        """Cold retries so far (each after a failed warm-started solve)."""
 
     def reset(self) -> None:
         """Forget the warm start: the next `solve` initialises the solver again."""
         self._fresh = True
+
+    def _run(self, cold: bool) -> None:
+        qp = self._qp
+        if cold:
+            # A warm start from a failed (e.g. infeasible) result makes ProxSuite report the next,
+            # feasible problem infeasible as well: clear the results before initialising again.
+            qp.cleanup()
+            qp.init(self.H, self.g, self.A, self.b, self.C, self.l, self.u)
+            self._fresh = False
+        else:
+            qp.update(self.H, self.g, self.A, self.b, self.C, self.l, self.u, update_preconditioner=False)
+        qp.solve()
 
     def solve(self) -> FloatArray:
         """Solve the problem held in the buffers.
@@ -242,22 +266,20 @@ class DenseQP:
 
         Raises:
             SolverError: If ProxSuite does not report the problem solved (infeasible, iteration
-                limit) or returns a non-finite solution; the next call starts cold.
+                limit, also after the cold retry) or returns a non-finite solution; the next
+                call starts cold.
         """
         qp = self._qp
         start = time.perf_counter()
-        if self._fresh:
-            # A warm start from a failed (e.g. infeasible) result makes ProxSuite report the next,
-            # feasible problem infeasible as well: clear the results before initialising again.
-            qp.cleanup()
-            qp.init(self.H, self.g, self.A, self.b, self.C, self.l, self.u)
-            self._fresh = False
-        else:
-            qp.update(self.H, self.g, self.A, self.b, self.C, self.l, self.u, update_preconditioner=False)
-        qp.solve()
+        cold = self._fresh
+        self._run(cold)
+        info = qp.results.info
+        if info.status != _STATUS_OK and not cold and self._cold_retry:
+            self.retries += 1
+            self._run(True)
+            info = qp.results.info
         self.solve_us = (time.perf_counter() - start) * 1e6
         res = qp.results
-        info = res.info
         self.iterations = int(info.iter)
         if info.status != _STATUS_OK:
             self._fresh = True
@@ -332,11 +354,11 @@ class ConstraintBlock:
         self.drift += self.J @ a_ext
         np.subtract(self.ddc_min, self.drift, out=self.lo)
         np.subtract(self.ddc_max, self.drift, out=self.hi)
-        if not (np.isfinite(self.J).all() and np.isfinite(self.drift).all()):
-            raise SolverError("constraint rows are not finite")
-        if np.isnan(self.lo).any() or np.isnan(self.hi).any() or (self.lo > self.hi).any():
-            bad = np.flatnonzero(~(self.lo <= self.hi))
-            raise SolverError(f"constraint box empty or undefined at rows {bad.tolist()}")
+        # One comparison catches an empty box and any NaN/inf that reached the rows (a non-finite
+        # J_c entry propagates through J_c M⁻¹ τ_ext into the drift, NaN compares False).
+        if not np.all(self.lo <= self.hi) or not math.isfinite(float(self.drift.sum())):
+            bad = np.flatnonzero(~(self.lo <= self.hi)).tolist()
+            raise SolverError(f"constraint box empty or not finite at rows {bad or 'drift'}")
 
 
 class TaskBlock:
@@ -413,7 +435,7 @@ class TaskBlock:
             self.drift[sl] = terms.dJdq
             if compensate and not self.joint_space[i]:
                 self.drift[sl] += terms.J @ a_ext
-        if not (np.isfinite(self.J).all() and np.isfinite(self.ddx).all() and np.isfinite(self.drift).all()):
+        if not math.isfinite(float(self.J.sum()) + float(self.ddx.sum()) + float(self.drift.sum())):
             raise SolverError("task terms are not finite")
         if resolve_iwis and self.any_iwis:
             Mi = snap.M_inv
@@ -614,8 +636,8 @@ class QPSolverBase(Solver):
             SolverError: If a QP is infeasible or fails, or the rows are not finite.
         """
         start = time.perf_counter()
-        check_shape("tau_ext", tau_ext, (self.nv,))
-        if not np.isfinite(tau_ext).all():
+        if tau_ext.shape != (self.nv,) or not math.isfinite(float(tau_ext.sum())):
+            check_shape("tau_ext", tau_ext, (self.nv,))
             raise SolverError(f"{self.name}: tau_ext is not finite")
         res = self.result
         diag = res.diag
@@ -634,7 +656,7 @@ class QPSolverBase(Solver):
         np.dot(snap.M, ddq, out=res.tau)
         res.tau += self._h
         np.add(ddq, self.a_ext, out=res.ddq)
-        if not np.isfinite(res.tau).all():
+        if not math.isfinite(float(res.tau.sum())):
             raise SolverError(f"{self.name}: non-finite torque")
         self._mark_active(snap, ddq)
         self.solve_us = (time.perf_counter() - start) * 1e6
@@ -656,14 +678,13 @@ class QPSolverBase(Solver):
         if m:
             v = self._v[:m]
             np.dot(self.rows.J, ddq, out=v)
-            lo_gap = v - self.rows.lo
-            hi_gap = self.rows.hi - v
-            np.logical_or(lo_gap <= tol, hi_gap <= tol, out=active, casting="unsafe")
+            # Active: within tol of a bound, i.e. outside the box shrunk by tol.
+            np.logical_or(v <= self.rows.lo + tol, v >= self.rows.hi - tol, out=active, casting="unsafe")
         vt = self._v[: self.nv]
         np.dot(snap.M, ddq, out=vt)
         ttol = 1e3 * tol
         np.logical_or(
-            vt - self.tau_lo <= ttol, self.tau_hi - vt <= ttol, out=self.torque_active, casting="unsafe"
+            vt <= self.tau_lo + ttol, vt >= self.tau_hi - ttol, out=self.torque_active, casting="unsafe"
         )
 
     # helpers shared by the subclasses -------------------------------------------------

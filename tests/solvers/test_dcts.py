@@ -289,7 +289,10 @@ def test_task_into_a_wall_falls_back_to_least_squares_within_the_limits(
             assert res.diag.scaling[0] < 1.0
     assert relaxed == 5
     strict = DCTSSolver(
-        7, [task], [floor], config=DCTSConfig.model_validate({"torque_max": 150.0, "relaxed": {"enabled": False}})
+        7,
+        [task],
+        [floor],
+        config=DCTSConfig.model_validate({"torque_max": 150.0, "relaxed": {"enabled": False}}),
     )
     with pytest.raises(SolverError, match="not solved"):
         strict.solve(snap, 0.0, DT, ZERO)
