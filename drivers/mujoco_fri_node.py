@@ -62,7 +62,7 @@ from service.bus.session import close_session, open_session, undeclare
 from service.config.cell import CellConfig, Mode, RobotSetup
 from service.errors import PhriError, SimulationDiverged
 from service.model.snapshot import FloatArray
-from service.nodes.process import StopFlag, pin_cpus, set_timer_slack, sleep_until
+from service.nodes.process import StopFlag, pin_cpus, set_rt_priority, set_timer_slack, sleep_until
 from service.nodes.stats import TimingLog
 from service.scenario.recording import Recording
 
@@ -264,6 +264,7 @@ class DriverNode:
         """Run until stopped or the cycle bound; returns the exit code (0 ok)."""
         set_timer_slack()
         pin_cpus(self.setup.entry.driver.cpu)
+        set_rt_priority(self.setup.entry.driver.rt_priority)
         scen = self.setup.scenario
         q0 = np.array(scen.initial.q, dtype=float)
         dq0 = None if scen.initial.dq is None else np.array(scen.initial.dq, dtype=float)

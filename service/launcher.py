@@ -174,30 +174,45 @@ class Launcher:
         return 0
 
     def stop(self) -> dict[str, int | None]:
-        """Stop every child in `STOP_ORDER` (SIGTERM, then SIGKILL after ``stop_timeout``)."""
+        """Stop every child in `STOP_ORDER` (SIGTERM, then SIGKILL after ``stop_timeout``).
+
+        A second Ctrl-C/SIGTERM while stopping kills what is left at once.
+        """
         codes: dict[str, int | None] = {}
-        for role in STOP_ORDER:
-            group = [c for c in self.children if c.role == role and c.popen is not None]
-            for c in group:
+        try:
+            for role in STOP_ORDER:
+                group = [c for c in self.children if c.role == role and c.popen is not None]
+                for c in group:
+                    if c.popen is not None and c.popen.poll() is None:
+                        with contextlib.suppress(ProcessLookupError):
+                            c.popen.send_signal(signal.SIGTERM)
+                for c in group:
+                    codes[c.name] = self._reap(c)
+        except KeyboardInterrupt:
+            log.error("interrupted while stopping: killing every child")
+            for c in self.children:
                 if c.popen is not None and c.popen.poll() is None:
                     with contextlib.suppress(ProcessLookupError):
-                        c.popen.send_signal(signal.SIGTERM)
-            for c in group:
-                p = c.popen
-                if p is None:
-                    continue
-                try:
-                    codes[c.name] = p.wait(timeout=self.stop_timeout)
-                except subprocess.TimeoutExpired:
-                    log.error("%s did not stop within %.1f s: killed", c.name, self.stop_timeout)
-                    with contextlib.suppress(ProcessLookupError):
-                        os.killpg(p.pid, signal.SIGKILL)
-                    codes[c.name] = p.wait(timeout=self.stop_timeout)
-                if c.log_file is not None:
-                    c.log_file.close()
-                    c.log_file = None
+                        os.killpg(c.popen.pid, signal.SIGKILL)
+                    codes[c.name] = c.popen.wait()
+        for c in self.children:
+            if c.log_file is not None:
+                c.log_file.close()
+                c.log_file = None
         log.info("cell stopped: %s", codes)
         return codes
+
+    def _reap(self, c: Child) -> int | None:
+        p = c.popen
+        if p is None:
+            return None
+        try:
+            return p.wait(timeout=self.stop_timeout)
+        except subprocess.TimeoutExpired:
+            log.error("%s did not stop within %.1f s: killed", c.name, self.stop_timeout)
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGKILL)
+            return p.wait(timeout=self.stop_timeout)
 
 
 def _cmd_up(args: argparse.Namespace) -> int:

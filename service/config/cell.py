@@ -37,11 +37,15 @@ class ProcessConfig(StrictModel):
         listen: Endpoints it listens on (``tcp/127.0.0.1:7447``); empty: none.
         connect: Endpoints it connects to; None: derived from the roles.
         cpu: CPUs to pin the process to (``os.sched_setaffinity``); None: not pinned.
+        rt_priority: Run the process (and the threads it starts) under the SCHED_FIFO real-time
+            policy at this priority (1-99; needs the privilege); None: normal scheduling. Do not
+            combine with ``timing.spin`` on a CPU other processes need.
     """
 
     listen: list[str] = Field(default_factory=list)
     connect: list[str] | None = None
     cpu: list[int] | None = None
+    rt_priority: int | None = Field(default=None, ge=1, le=99)
 
     @field_validator("listen", "connect")
     @classmethod

@@ -57,7 +57,7 @@ from service.config.cell import CellConfig, Mode, RobotSetup
 from service.control.build import build_controller
 from service.control.controller import Controller
 from service.nodes.diag import DiagEncoder, DiagFlags
-from service.nodes.process import StopFlag, pin_cpus, set_timer_slack
+from service.nodes.process import StopFlag, pin_cpus, set_rt_priority, set_timer_slack
 from service.nodes.stats import TimingLog
 
 log = logging.getLogger(__name__)
@@ -200,6 +200,7 @@ class ControllerNode:
         """Run until stopped; returns the exit code (0 ok)."""
         set_timer_slack()
         pin_cpus(self.setup.entry.controller.cpu)
+        set_rt_priority(self.setup.entry.controller.rt_priority)
         self.warm_up()
         keys = self.setup.keys
         timing = self.cell.timing

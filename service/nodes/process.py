@@ -81,3 +81,20 @@ def sleep_until(deadline: float, *, spin: float = 1e-4) -> None:
         time.sleep(remaining - spin)
     while time.perf_counter() < deadline:
         pass
+
+
+def set_rt_priority(priority: int | None) -> bool:
+    """Switch this thread (and threads it creates later) to SCHED_FIFO at ``priority``.
+
+    Returns:
+        True if applied; False (and a warning) without the privilege, or when ``priority`` is None.
+    """
+    if priority is None:
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        log.warning("cannot use SCHED_FIFO priority %d: %s; running with normal scheduling", priority, exc)
+        return False
+    log.info("running under SCHED_FIFO priority %d", priority)
+    return True
