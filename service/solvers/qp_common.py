@@ -60,9 +60,11 @@ class ProxQPSettings(StrictModel):
     Attributes:
         eps_abs: Absolute tolerance of the primal and dual residuals.
         eps_rel: Relative tolerance (0: absolute only).
-        max_iter: Iteration limit of one solve; reaching it is a `SolverError`. It bounds the time
-            of a failing cycle (about 4-5 µs per iteration for the project's problem sizes; a
-            warm-started cycle typically needs 5-30).
+        max_iter: Outer iteration limit of one solve; reaching it is a `SolverError`. With
+            ``max_iter_in`` it bounds the time of a failing cycle (about 4-5 µs per iteration for
+            the project's problem sizes; a warm-started cycle typically needs 2-30).
+        max_iter_in: Inner iteration limit per outer iteration (ProxSuite's default, 1500, let
+            one cycle of the strict hierarchy run 1503 iterations, 25 ms).
         eps_infeasible: Tolerance of ProxSuite's primal and dual infeasibility certificates. Its
             default (1e-4) reported feasible DCTS problems with large multipliers infeasible; an
             infeasible problem that is not certified ends at ``max_iter``.
@@ -77,6 +79,7 @@ class ProxQPSettings(StrictModel):
     eps_abs: float = Field(default=1e-9, gt=0.0)
     eps_rel: float = Field(default=0.0, ge=0.0)
     max_iter: int = Field(default=100, ge=1)
+    max_iter_in: int = Field(default=30, ge=1)
     eps_infeasible: float = Field(default=1e-9, gt=0.0)
     rho: float = Field(default=1e-10, gt=0.0)
     warm_start: bool = True
@@ -228,6 +231,7 @@ class DenseQP:
         s.eps_abs = settings.eps_abs
         s.eps_rel = settings.eps_rel
         s.max_iter = settings.max_iter
+        s.max_iter_in = settings.max_iter_in
         s.eps_primal_inf = settings.eps_infeasible
         s.eps_dual_inf = settings.eps_infeasible
         s.default_rho = settings.rho

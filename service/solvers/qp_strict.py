@@ -13,7 +13,12 @@ task values of all higher levels are frozen at what they achieved). A last level
 regularisation (QP-MT ``‖τ‖²``, QP-MD ``‖q̈_τ + D q̇‖²``, QP-MA ``‖q̈_τ‖²``) subject to all task
 equalities; with ``regularization.kind: none`` the last task must fix the null space itself
 (e.g. a joint-space task). An optional ``ε`` (default 0) regularises each task level.
-Each level is its own persistent ProxSuite QP (its number of equality rows differs).
+Each level is its own persistent ProxSuite QP (its number of equality rows differs). With
+inequalities active, the frozen task values can leave a lower level an (almost) single-point
+feasible set that ProxSuite reports infeasible (observed: 6 frozen rows and 3 active joint rows
+on 7 joints, infeasible even when started at the feasible previous solution). Since the previous
+level's solution meets every constraint and keeps every higher task, a failing lower level keeps
+it (counted in ``degenerate_levels``); only a failing first level raises.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import numpy as np
 from pydantic import Field
 
 from service.constraints.base import Constraint
+from service.errors import SolverError
 from service.model.snapshot import FloatArray, ModelSnapshot
 from service.solvers.qp_common import (
     DenseQP,
@@ -67,6 +73,8 @@ class StrictQPSolver(QPSolverBase):
 
     Attributes:
         levels: One persistent QP per level (tasks, then the regularisation if any).
+        degenerate_levels: Count of lower levels that failed and kept the solution of the level
+            above (see the module docstring).
     """
 
     name = "qp_strict"
@@ -92,6 +100,7 @@ class StrictQPSolver(QPSolverBase):
             self.levels.append(DenseQP(n, tb.m, n + m, cfg.qp, "qp_strict regularisation"))
         for qp in self.levels:
             qp.A[:] = 0.0
+        self.degenerate_levels = 0
 
     def _solve_qp(self, snap: ModelSnapshot, t: float, dt: float) -> FloatArray:
         cfg = self.config
@@ -121,7 +130,18 @@ class StrictQPSolver(QPSolverBase):
                 qp.g[:] = 0.0
                 regularization_terms(cfg.regularization, self.damping, snap, qp.H, qp.g, 1.0)
             self._fill_inequalities(qp, None, snap.M)
-            x = qp.solve()
+            try:
+                x = qp.solve()
+            except SolverError:
+                if not lvl:
+                    raise
+                # The previous level's solution meets every constraint and keeps every higher
+                # task: this level's failure is numerical degeneracy of an (almost) empty
+                # remaining freedom, so that solution stands for the levels below too.
+                self.qp_us += qp.solve_us
+                diag.iterations += qp.iterations
+                self.degenerate_levels += 1
+                break
             self.qp_us += qp.solve_us
             diag.iterations += qp.iterations
         tb.effective_scaling(x, diag.scaling)
