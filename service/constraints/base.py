@@ -10,11 +10,15 @@ keep fixed sizes and warm starts.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from service.errors import ShapeError
 from service.model.snapshot import FloatArray, ModelSnapshot
+
+if TYPE_CHECKING:
+    from service.constraints.stack import ConstraintStack
 
 
 class ConstraintRows(NamedTuple):
@@ -51,6 +55,7 @@ class Constraint(ABC):
         self._lo = np.full(dim, -np.inf)
         self._hi = np.full(dim, np.inf)
         self._rows = ConstraintRows(self._J, self._dJdq, self._c, self._dc, self._lo, self._hi)
+        self._stack: ConstraintStack | None = None  # the stack whose buffers these are, if any
         # Configured limits of each row, for evaluation and reports (±inf where none):
         # c_min <= c <= c_max [m or rad], v_min <= ċ <= v_max (dc_max = max(|v_min|, v_max)),
         # a_min <= c̈ <= a_max.
@@ -61,6 +66,27 @@ class Constraint(ABC):
         self.dc_max = np.full(dim, np.inf)
         self.a_min = np.full(dim, -np.inf)
         self.a_max = np.full(dim, np.inf)
+
+    def _bind(
+        self, J: FloatArray, dJdq: FloatArray, c: FloatArray, dc: FloatArray, lo: FloatArray,
+        hi: FloatArray,
+    ) -> None:
+        """Move the row buffers to the given arrays (e.g. views of a stack's buffers).
+
+        The current contents are copied over, so constant rows set at construction (``J = I``
+        of a joint constraint) survive. Subclasses must reach the buffers through the
+        attributes (``self._J``, ...) at call time, never keep references of their own.
+        """
+        for new, old in ((J, self._J), (dJdq, self._dJdq), (c, self._c), (dc, self._dc), (lo, self._lo),
+                         (hi, self._hi)):
+            if new.shape != old.shape:
+                raise ShapeError(
+                    f"constraint {self.name!r}: buffer of shape {new.shape}, expected {old.shape}"
+                )
+            if new is not old:
+                np.copyto(new, old)
+        self._J, self._dJdq, self._c, self._dc, self._lo, self._hi = J, dJdq, c, dc, lo, hi
+        self._rows = ConstraintRows(J, dJdq, c, dc, lo, hi)
 
     @property
     def frames(self) -> tuple[str, ...]:

@@ -15,13 +15,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
-from service.constraints.frame_rows import (
-    FRAME_AXES,
-    dot3,
-    point_row,
-    vector3,
-    vector3_problem,
-)
+from service.constraints.frame_rows import FRAME_AXES, vector3, vector3_problem
 from service.constraints.shaped import ShapedConstraint
 from service.constraints.shaping import LinearMotionLimitsConfig, ShapingLimits, make_limits
 from service.errors import ConfigError
@@ -130,9 +124,11 @@ class CartesianWallConstraint(ShapedConstraint):
         self.frame = frame
         self.normal = vector3(normal, f"constraint {name!r}: normal", normalize=True)
         self.point_local = np.zeros(3) if point is None else vector3(point, f"constraint {name!r}: point")
-        self._r = np.zeros(3)
-        self._tmp = np.zeros((2, 3))
-        self._tmp_row = np.zeros(nv)
+        n0, n1, n2 = (float(x) for x in self.normal)
+        self._n = (n0, n1, n2)
+        self._at_origin = not bool(np.any(self.point_local))
+        self._g = np.zeros(6)  # [n; r × n]: J_c = gᵀ J (frame_rows.point_row)
+        self._g[:3] = self.normal
 
     @property
     def frames(self) -> tuple[str, ...]:
@@ -140,9 +136,33 @@ class CartesianWallConstraint(ShapedConstraint):
         return (self.frame,)
 
     def _update(self, snap: ModelSnapshot) -> None:
+        # J_c = nᵀ J_v + (r × n)ᵀ J_ω = gᵀ J (one product); c, ċ = gᵀ v and the drift
+        # nᵀ a_o + (r × n)·α + (ω × r)·(n × ω) in float arithmetic (frame_rows.point_row).
         f = snap.frame(self.frame)
-        np.dot(f.R, self.point_local, out=self._r)
-        self._c[0] = dot3(self.normal, f.p) + dot3(self.normal, self._r)
-        self._dJdq[0] = point_row(f, self._r, self.normal, self._J[0], self._tmp, self._tmp_row)
-        self._dc[0] = float(self._J[0] @ snap.dq)
-
+        n0, n1, n2 = self._n
+        p0, p1, p2 = f.p.tolist()
+        v0, v1, v2, w0, w1, w2 = f.v.tolist()
+        a0, a1, a2, al0, al1, al2 = f.dJdq.tolist()
+        if self._at_origin:
+            np.dot(self.normal, f.J[:3], out=self._J[0])
+            self._c[0] = n0 * p0 + n1 * p1 + n2 * p2
+            self._dc[0] = n0 * v0 + n1 * v1 + n2 * v2
+            self._dJdq[0] = n0 * a0 + n1 * a1 + n2 * a2
+            return
+        R = f.R.tolist()
+        x, y, z = self.point_local.tolist()
+        r0 = R[0][0] * x + R[0][1] * y + R[0][2] * z
+        r1 = R[1][0] * x + R[1][1] * y + R[1][2] * z
+        r2 = R[2][0] * x + R[2][1] * y + R[2][2] * z
+        g3, g4, g5 = r1 * n2 - r2 * n1, r2 * n0 - r0 * n2, r0 * n1 - r1 * n0  # r × n
+        g = self._g
+        g[3:] = (g3, g4, g5)
+        np.dot(g, f.J, out=self._J[0])
+        self._c[0] = n0 * (p0 + r0) + n1 * (p1 + r1) + n2 * (p2 + r2)
+        self._dc[0] = n0 * v0 + n1 * v1 + n2 * v2 + g3 * w0 + g4 * w1 + g5 * w2
+        wr0, wr1, wr2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0  # ω × r
+        nw0, nw1, nw2 = n1 * w2 - n2 * w1, n2 * w0 - n0 * w2, n0 * w1 - n1 * w0  # n × ω
+        self._dJdq[0] = (
+            n0 * a0 + n1 * a1 + n2 * a2 + g3 * al0 + g4 * al1 + g5 * al2
+            + wr0 * nw0 + wr1 * nw1 + wr2 * nw2
+        )

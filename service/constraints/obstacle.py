@@ -117,6 +117,8 @@ class ObstacleConstraint(ShapedConstraint):
         stale: Rows whose critical point was older than the snapshot in the last cycle.
     """
 
+    flags_rows = True
+
     def __init__(
         self, nv: int, source: CriticalPointSource, limits: ShapingLimits, *, name: str = "obstacles"
     ) -> None:

@@ -210,61 +210,144 @@ def make_limits(
     return lim
 
 
-class ShapingWork:
-    """Scratch buffers of `shape_box` for ``m`` rows (keep one per constraint: no allocation).
+_NO_LIMIT = 1e200
+"""Finite stand-in of a missing position limit: every position term of that side is then larger
+than any velocity or acceleration bound (and the side is never past it)."""
 
-    Both sides are processed in one pass over ``2m`` stacked entries (the upper side, then the
-    mirrored lower side). The per-side constants derived from a `ShapingLimits` are cached and
-    recomputed only when another limits object is passed.
+
+class ShapingWork:
+    """Scratch and I/O buffers of the box shaping for ``m`` rows (one per constraint or stack).
+
+    Both sides are processed in one pass over ``(2, m)`` stacked entries: row 0 the upper side,
+    row 1 the mirrored lower side (``c → -c``). The caller writes ``c`` into ``cc[0]`` and ``ċ``
+    into ``vv[0]`` and calls `ShapingWork.shape`; ``c̈_max`` is then in ``box[0]`` and ``c̈_min``
+    in ``box[1]`` (constraints keep views of these rows as their own buffers, so nothing is
+    copied). The per-side constants derived from a `ShapingLimits` are cached and recomputed only
+    when another limits object (or control period) is passed.
+
+    Per cycle the shaping is 22 numpy calls for any number of rows (inside the limits; a few more
+    for rows past a limit, with finite activation distances, or in conflict): the terms of the
+    module docstring are evaluated in the velocity form ``c̈ = (w - ċ)/δt`` with
+    ``w = min(2d/δt - ċ, y*, v_lim)``, ``y* = ẽ / (½ + √(¼ + ẽ/(b δt)))``, ``ẽ = max(2d/δt - ċ, 0)``
+    (the same bounds as the module's terms 1-3; for ``2d/δt < ċ``, ``y* = 0`` and the minimum is
+    term 1, as the module's "``s < 0``" case).
     """
 
     def __init__(self, m: int) -> None:
         self.m = m
-        n = 2 * m
-        self.c2, self.v2, self.d, self.t, self.x, self.s, self.e, self.y, self.out = (
-            np.zeros(n) for _ in range(9)
-        )
-        self.mask = np.zeros(n, dtype=bool)
+        shape = (2, m)
+        self.cc, self.vv, self.box = np.zeros(shape), np.zeros(shape), np.zeros(shape)
+        self.d, self.u, self.e, self.y = (np.zeros(shape) for _ in range(4))
+        self.mask = np.zeros(shape, dtype=bool)
         self.conflict = np.zeros(m, dtype=bool)
+        self.mid = np.zeros(m)
         self._limits: ShapingLimits | None = None
-        # Per-side constants (stacked): limit as an upper bound (finite stand-in), whether there
-        # is none, velocity limit towards it, 1/braking, acceleration range, return law gains,
-        # activation distances.
-        self.limit, self.vlim, self.inv_brake, self.top, self.bottom, self.top_fin = (
-            np.zeros(n) for _ in range(6)
+        self._dt = math.nan
+        # Per-side constants (stacked): limit as an upper bound (_NO_LIMIT where none), velocity
+        # limit towards it, 1/braking (and over δt), acceleration range, return-law gains,
+        # activation distances, sides that are never limited.
+        self.limit, self.vlim, self.inv_brake, self.ib_dt, self.top, self.bottom, self.top_fin = (
+            np.zeros(shape) for _ in range(7)
         )
-        self.half_omega, self.minus_two_omega, self.act = (np.zeros(n) for _ in range(3))
-        self.no_limit = np.zeros(n, dtype=bool)
-        self.has_limit = np.ones(n, dtype=bool)
-        self.any_no_limit = False
+        self.half_omega, self.minus_two_omega, self.act = (np.zeros(shape) for _ in range(3))
+        self.free = np.zeros(shape, dtype=bool)
+        self.any_free = False
         self.any_activation = False
 
-    def prepare(self, lim: ShapingLimits) -> None:
-        """Cache the stacked per-side constants of ``lim`` (no-op for the cached object)."""
-        if lim is self._limits:
-            return
-        m = self.m
-        if lim.dim != m:
-            raise ShapeError(f"work: expected limits for {m} rows, got {lim.dim}")
-        up, lo = slice(0, m), slice(m, 2 * m)
-        self.limit[up], self.limit[lo] = lim.c_max, -lim.c_min
-        np.logical_not(np.isfinite(self.limit), out=self.no_limit)
-        np.logical_not(self.no_limit, out=self.has_limit)
-        self.limit[self.no_limit] = 0.0
-        self.any_no_limit = bool(self.no_limit.any())
-        self.vlim[up], self.vlim[lo] = lim.v_max, -lim.v_min
-        kappa = np.concatenate([lim.braking_fraction, lim.braking_fraction])
-        brake = kappa * np.concatenate([-lim.a_min, lim.a_max])
-        self.inv_brake[:] = 1.0 / brake  # inf -> 0: no velocity shaping, term 1 alone
-        self.top[up], self.top[lo] = lim.a_max, -lim.a_min
-        self.bottom[up], self.bottom[lo] = lim.a_min, -lim.a_max
-        np.minimum(self.top, 1e200, out=self.top_fin)
-        omega = np.concatenate([lim.recovery_rate, lim.recovery_rate])
-        self.half_omega[:] = 0.5 * omega
-        self.minus_two_omega[:] = -2.0 * omega
-        self.act[up], self.act[lo] = lim.activation, lim.activation
-        self.any_activation = bool(np.isfinite(self.act).any())
-        self._limits = lim
+    def prepare(self, lim: ShapingLimits, dt: float | None = None) -> None:
+        """Cache the stacked per-side constants of ``lim`` (no-op for the cached object and δt)."""
+        if lim is not self._limits:
+            m = self.m
+            if lim.dim != m:
+                raise ShapeError(f"work: expected limits for {m} rows, got {lim.dim}")
+            self.limit[0], self.limit[1] = lim.c_max, -lim.c_min
+            no_limit = ~np.isfinite(self.limit)
+            self.limit[no_limit] = _NO_LIMIT
+            self.vlim[0], self.vlim[1] = lim.v_max, -lim.v_min
+            self.inv_brake[0] = 1.0 / (lim.braking_fraction * -lim.a_min)  # inf -> 0: term 1 alone
+            self.inv_brake[1] = 1.0 / (lim.braking_fraction * lim.a_max)
+            self.top[0], self.top[1] = lim.a_max, -lim.a_min
+            self.bottom[0], self.bottom[1] = lim.a_min, -lim.a_max
+            np.minimum(self.top, 1e200, out=self.top_fin)
+            self.half_omega[:] = 0.5 * lim.recovery_rate
+            self.minus_two_omega[:] = -2.0 * lim.recovery_rate
+            self.act[:] = lim.activation
+            self.any_activation = bool(np.isfinite(self.act).any())
+            self.free[:] = no_limit & np.isinf(self.vlim) & np.isinf(self.top)
+            self.any_free = bool(self.free.any())
+            self._limits = lim
+            self._dt = math.nan
+        if dt is not None and dt != self._dt:
+            if not (dt > 0.0 and math.isfinite(dt)):
+                raise ValueError(f"dt: expected a positive finite control period [s], got {dt}")
+            np.multiply(self.inv_brake, 1.0 / dt, out=self.ib_dt)
+            self._dt = dt
+
+    def shape(self, dt: float) -> None:
+        """Shape the box of ``(cc[0], vv[0])`` into ``box`` (``c̈_max`` row 0, ``c̈_min`` row 1).
+
+        Needs `prepare` to have been called with the limits (and is not checked here: this is
+        the per-cycle path). See `shape_box` for the law.
+        """
+        if dt != self._dt:
+            if self._limits is None:
+                raise ShapeError("work: prepare() was not called")
+            self.prepare(self._limits, dt)
+        cc, vv, d, u, e, y, out = self.cc, self.vv, self.d, self.u, self.e, self.y, self.box
+        # Mirror the lower side; distance to the limit.
+        np.negative(cc[0], out=cc[1])
+        np.negative(vv[0], out=vv[1])
+        np.subtract(self.limit, cc, out=d)
+        # u = 2d/δt - v (term 1 is (u - v)/δt); the shaped term y* (term 3); term 2 is v_lim.
+        np.multiply(d, 2.0 / dt, out=u)
+        u -= vv
+        np.maximum(u, 0.0, out=e)
+        np.multiply(e, self.ib_dt, out=y)
+        y += 0.25
+        np.sqrt(y, out=y)
+        y += 0.5
+        np.divide(e, y, out=y)
+        np.minimum(u, y, out=out)
+        np.minimum(out, self.vlim, out=out)
+        out -= vv
+        out *= 1.0 / dt
+        if float(d.min()) < 0.0:
+            self._past(dt)
+        # Acceleration range (eq. 4.11-4.12), activation, sides without any limit.
+        np.minimum(out, self.top, out=out)
+        np.maximum(out, self.bottom, out=out)
+        if self.any_activation:
+            np.greater(d, self.act, out=self.mask)
+            np.copyto(out, math.inf, where=self.mask)
+        if self.any_free:
+            np.copyto(out, math.inf, where=self.free)
+        np.negative(out[1], out=out[1])
+        # Feasibility: a conflict (both sides violated at once) is split in the middle.
+        hi, lo = out[0], out[1]
+        np.less(hi, lo, out=self.conflict)
+        if self.conflict.any():
+            mid = self.mid
+            np.add(lo, hi, out=mid, where=self.conflict)  # conflicting rows have finite bounds
+            np.multiply(mid, 0.5, out=mid, where=self.conflict)
+            np.copyto(lo, mid, where=self.conflict)
+            np.copyto(hi, mid, where=self.conflict)
+
+    def _past(self, dt: float) -> None:
+        """Sides past their limit: min(-2ω (v + r(e)), (v_lim - v)/δt), r = min(ωe/2, √(a_top e))."""
+        d, e, y, mask, vv, out = self.d, self.e, self.y, self.mask, self.vv, self.box
+        np.less(d, 0.0, out=mask)
+        np.negative(d, out=e)
+        np.maximum(e, 0.0, out=e)
+        np.multiply(self.top_fin, e, out=y)
+        np.sqrt(y, out=y)
+        np.multiply(self.half_omega, e, out=e)
+        np.minimum(e, y, out=e)
+        e += vv
+        e *= self.minus_two_omega
+        np.subtract(self.vlim, vv, out=y)
+        y *= 1.0 / dt
+        np.minimum(e, y, out=e)
+        np.copyto(out, e, where=mask)
 
 
 def shape_box(
@@ -286,7 +369,8 @@ def shape_box(
         dt: Control period ``δt`` [s], ``> 0``.
         out_lo: Buffer for ``c̈_min`` (shape (m,)); allocated if omitted.
         out_hi: Buffer for ``c̈_max`` (shape (m,)); allocated if omitted.
-        work: Scratch buffers for m rows; allocated if omitted (pass one in the control loop).
+        work: Scratch buffers for m rows; allocated if omitted (pass one in the control loop,
+            or use `ShapingWork.shape` on its buffers directly).
 
     Returns:
         ``(c̈_min, c̈_max)``: the output buffers. Always ``c̈_min ≤ c̈_max``; finite bounds lie in
@@ -308,71 +392,12 @@ def shape_box(
     w = ShapingWork(m) if work is None else work
     if w.m != m:
         raise ShapeError(f"work: expected buffers for {m} rows, got {w.m}")
-    w.prepare(limits)
-    c2, v2, d, t, x, s, e, y, out, mask = w.c2, w.v2, w.d, w.t, w.x, w.s, w.e, w.y, w.out, w.mask
-    # Stack the upper side (c, ċ) and the mirrored lower side (-c, -ċ); distance to the limit.
-    c2[:m] = c
-    np.negative(c, out=c2[m:])
-    v2[:m] = dc
-    np.negative(dc, out=v2[m:])
-    np.subtract(w.limit, c2, out=d)
-    # Term 1 (eq. 4.5): x = 2 (d - v δt) / δt².
-    np.multiply(v2, dt, out=t)
-    np.subtract(d, t, out=x)
-    x *= 2.0 / (dt * dt)
-    # Term 3: y* = s / (δt/2 + sqrt(δt²/4 + s/b)), s = 2d - v δt; bound (y* - v)/δt where s ≥ 0.
-    np.multiply(d, 2.0, out=s)
-    s -= t
-    np.maximum(s, 0.0, out=e)
-    np.multiply(e, w.inv_brake, out=y)
-    y += 0.25 * dt * dt
-    np.sqrt(y, out=y)
-    y += 0.5 * dt
-    np.divide(e, y, out=y)
-    y -= v2
-    y /= dt
-    np.less(s, 0.0, out=mask)
-    if mask.any():
-        np.copyto(y, math.inf, where=mask)
-    np.minimum(x, y, out=out)
-    if w.any_no_limit:
-        np.copyto(out, math.inf, where=w.no_limit)  # no position limit: no position terms
-    # Term 2 (eq. 4.4): (v_lim - v) / δt.
-    np.subtract(w.vlim, v2, out=t)
-    t /= dt
-    np.minimum(out, t, out=out)
-    # Past the limit (d < 0): min(-2ω (v + r(e)), (v_lim - v)/δt), r = min(ω e / 2, sqrt(a_top e)).
-    np.less(d, 0.0, out=mask)
-    if w.any_no_limit:
-        np.logical_and(mask, w.has_limit, out=mask)  # the stand-in distance of no limit is not "past"
-    if mask.any():
-        np.negative(d, out=e)
-        np.maximum(e, 0.0, out=e)
-        np.multiply(w.top_fin, e, out=y)
-        np.sqrt(y, out=y)
-        np.multiply(w.half_omega, e, out=s)
-        np.minimum(s, y, out=s)
-        s += v2
-        s *= w.minus_two_omega
-        np.minimum(s, t, out=s)
-        np.copyto(out, s, where=mask)
-    # Acceleration range (eq. 4.11-4.12), then activation.
-    np.minimum(out, w.top, out=out)
-    np.maximum(out, w.bottom, out=out)
-    if w.any_activation:
-        np.greater(d, w.act, out=mask)
-        np.logical_or(mask, w.no_limit, out=mask)  # no position limit: beyond any activation
-        np.copyto(out, math.inf, where=mask)
-    hi[:] = out[:m]
-    np.negative(out[m:], out=lo)
-    # Feasibility: a conflict (both sides violated at once) is split in the middle.
-    np.greater(lo, hi, out=w.conflict)
-    if w.conflict.any():
-        mid = x[:m]
-        np.add(lo, hi, out=mid, where=w.conflict)  # conflicting rows have finite bounds
-        np.multiply(mid, 0.5, out=mid, where=w.conflict)
-        np.copyto(lo, mid, where=w.conflict)
-        np.copyto(hi, mid, where=w.conflict)
+    w.prepare(limits, dt)
+    w.cc[0] = c
+    w.vv[0] = dc
+    w.shape(dt)
+    hi[:] = w.box[0]
+    lo[:] = w.box[1]
     return lo, hi
 
 
