@@ -69,9 +69,22 @@ class AugmentedProjectorSolver(ProjectorSolver):
         self._NN = np.zeros((n, n))
         self._top = False
         self._y = np.zeros(self._rows.shape[0])
+        self._A = np.zeros_like(self._rows)  # rows above a last joint task when a level was cut
+        self._n_valid = 0  # projectors _Ns[0 .. _n_valid] are those of the last call
 
     def projector(self, i: int) -> FloatArray:
-        """The projector ``Nᵢ`` applied to task ``i`` in the last call (read-only view)."""
+        """The projector ``Nᵢ`` applied to task ``i`` in the last call (read-only view).
+
+        A projector the last call did not need (the one above a last joint task that used the
+        closed form) is computed here from the levels' buffers of that call.
+        """
+        for k in range(self._n_valid + 1, i + 1):
+            lv = self.levels[k - 1]
+            above = self._Ns[k - 1] if k - 1 or self._top else self._eye
+            np.dot(lv.L, lv.JhMi, out=lv.X)
+            np.dot(lv.Jh.T, lv.X, out=self._NN)
+            np.subtract(above, self._NN, out=self._Ns[k])
+        self._n_valid = max(self._n_valid, i)
         v = (self._Ns[i] if i or self._top else self._eye).view()
         v.flags.writeable = False
         return v
@@ -83,13 +96,19 @@ class AugmentedProjectorSolver(ProjectorSolver):
         self._top = top
         self.shortcut_used = False
         N: FloatArray | None = self._N0 if top else None
-        last = len(self.levels) - 1
-        exact = True  # every level so far inverted exactly (its projector is exact)
-        for i, lv in enumerate(self.levels):
+        levels = self.levels
+        last = len(levels) - 1
+        may_shortcut = top or last > 0
+        # Every level so far inverted exactly or cut (h ∈ {0, 1}, `SmoothInverse.clean`): its
+        # projector is exact. `reduced`: some level was cut, only its kept directions constrain.
+        exact = True
+        reduced = False
+        self._n_valid = 0
+        if last == 0 and top and self._joint_shortcut_ok(levels[0], snap, True):
+            self._joint_last(levels[0], snap, top, False)
+            return
+        for i, lv in enumerate(levels):
             J = lv.terms.J
-            if i == last and (top or i > 0) and self._joint_shortcut_ok(lv, snap, exact):
-                self._joint_last(lv, snap, top)
-                return
             if N is None:
                 np.copyto(lv.Jh, J)
             else:
@@ -97,41 +116,64 @@ class AugmentedProjectorSolver(ProjectorSolver):
             np.dot(lv.Jh, Mi, out=lv.JhMi)
             np.dot(lv.Jh, lv.JhMi.T, out=lv.Li)
             f = self._task_force(lv, a, 1 if top else 0)
-            exact = exact and lv.inv.regular
+            exact = exact and lv.inv.clean
+            reduced = reduced or lv.inv.kept < lv.k
             np.dot(f, lv.JhMi, out=vn)
             a += vn
-            if i < last:
-                np.dot(lv.L, lv.JhMi, out=lv.X)
-                np.dot(lv.Jh.T, lv.X, out=self._NN)
-                Nn = self._Ns[i + 1]
-                np.subtract(self._eye if N is None else N, self._NN, out=Nn)
-                N = Nn
+            if i == last:
+                break
+            if i + 1 == last and may_shortcut and self._joint_shortcut_ok(levels[last], snap, exact):
+                self._joint_last(levels[last], snap, top, reduced)
+                return
+            np.dot(lv.L, lv.JhMi, out=lv.X)
+            np.dot(lv.Jh.T, lv.X, out=self._NN)
+            Nn = self._Ns[i + 1]
+            np.subtract(self._eye if N is None else N, self._NN, out=Nn)
+            N = Nn
+            self._n_valid = i + 1
         np.dot(self._f, self._Jh, out=self._tau)
         if top:
             self._tau += self._tau0
 
-    def _joint_last(self, lv: _Level, snap: ModelSnapshot, top: bool) -> None:
-        """Last level ``J = I`` below exactly inverted levels (see `_joint_shortcut_ok`).
+    def _joint_last(self, lv: _Level, snap: ModelSnapshot, top: bool, reduced: bool) -> None:
+        """Last level ``J = I`` below exactly inverted or cut levels (see `_joint_shortcut_ok`).
 
-        With ``A`` the stacked Jacobians above (saturated rows and the levels' ``Ĵ``, which have
-        the same null space as the levels' Jacobians), the task's acceleration is ``Π r``,
-        ``Π = I - Aᵀ (A Aᵀ)⁻¹ A``, ``r = q̈_cmd - a``, and its torque ``M Π r`` (``= Nᵢ f̂ᵢ`` of
-        Algorithm 1).
+        With ``A`` the stacked rows above (saturated rows and the levels' ``Ĵ``, which have
+        the same null space as the levels' Jacobians; for a level with cut directions only its
+        kept directions ``V_keepᵀ Ĵ``, the rows its exact projector removes), the task's
+        acceleration is ``Π r``, ``Π = I - Aᵀ (A Aᵀ)⁻¹ A``, ``r = q̈_cmd - a``, and its torque
+        ``M Π r`` (``= Nᵢ f̂ᵢ`` of Algorithm 1).
         """
         self.shortcut_used = True
         s = lv.s
         m = self.sjs.m_sat if (top and self.sjs is not None) else 0
-        A = self._rows[self._mm - m : self._mm + s]
+        if not reduced:
+            A = self._rows[self._mm - m : self._mm + s]
+        else:
+            buf = self._A
+            np.copyto(buf[:m], self._rows[self._mm - m : self._mm])
+            k = m
+            for up in self.levels[:-1]:
+                inv = up.inv
+                if inv.vectors is None or inv.kept == up.k:
+                    np.copyto(buf[k : k + up.k], up.Jh)
+                    k += up.k
+                elif inv.kept:
+                    np.dot(inv.vectors[:, up.k - inv.kept :].T, up.Jh, out=buf[k : k + inv.kept])
+                    k += inv.kept
+            A = buf[:k]
         a, r = self._acc, lv.r
         terms = lv.terms
         np.subtract(terms.ddx, a, out=r)
         r -= terms.dJdq
-        G = self._G[m + s]
-        np.dot(A, A.T, out=G)
-        y = self._y[: m + s]
-        np.dot(A, r, out=y)
-        np.dot(_lapack.solve(G, y), A, out=self._vn)
-        r -= self._vn  # r <- Π r
+        rows = A.shape[0]
+        if rows:
+            G = self._G[rows]
+            np.dot(A, A.T, out=G)
+            y = self._y[:rows]
+            np.dot(A, r, out=y)
+            np.dot(_lapack.solve(G, y), A, out=self._vn)
+            r -= self._vn  # r <- Π r
         a += r
         np.dot(self._f[:s], self._Jh[:s], out=self._tau)
         if top:

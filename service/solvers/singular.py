@@ -86,6 +86,15 @@ class SmoothInverse:
         """Smallest eigenvalue of the last matrix (a lower bound of it on the fast path)."""
         self.regular = True
         """True when the last matrix had every eigenvalue at or above ``σ_max`` (exact inverse)."""
+        self.clean = True
+        """True when no eigenvalue of the last matrix was inside the fading band ``(σ_min, σ_max)``:
+        every direction was either inverted exactly or cut, so the result is the exact inverse
+        on the kept directions (a pseudo-inverse) and a projector built from it is exact."""
+        self.kept = 0
+        """Number of directions inverted (``h = 1``) in the last call."""
+        self.vectors: FloatArray | None = None
+        """Eigenvectors (columns, ascending eigenvalues) of the last call on the eigen path;
+        ``None`` after the fast path. The kept directions are the last `kept` columns."""
         self._hint = [True, True]  # per call slot: was the last matrix of that slot regular?
 
     def inverse(self, A: FloatArray, out: FloatArray, slot: int = 0) -> FloatArray:
@@ -106,7 +115,9 @@ class SmoothInverse:
             Ai = _lapack.inv(A)
             fro2 = float(np.vdot(Ai, Ai))
             if fro2 * smax * smax <= 1.0:  # False for NaN (singular) too
-                self.regular = True
+                self.regular = self.clean = True
+                self.kept = A.shape[0]
+                self.vectors = None
                 self.min_eig = 1.0 / math.sqrt(fro2)
                 np.copyto(out, Ai)
                 return out
@@ -117,13 +128,18 @@ class SmoothInverse:
         self.regular = self._hint[slot] = values[0] >= smax
         scale = math.pi / (smax - smin)
         w = []
+        clean = True
+        kept = 0
         for s in values:
             if s >= smax:
                 w.append(1.0 / s)
+                kept += 1
             elif s <= smin:
                 w.append(0.0)
             else:  # h(σ)/σ of eq. 2.38
                 w.append((0.5 - 0.5 * math.cos(scale * (s - smin))) / s)
+                clean = False
+        self.clean, self.kept, self.vectors = clean, kept, U
         US = self._US[:m, :m]
         np.multiply(U, w, out=US)
         np.dot(US, U.T, out=out)

@@ -65,6 +65,7 @@ from pydantic import Field
 
 from service.config.base import StrictModel
 from service.constraints.base import Constraint
+from service.constraints.stack import ConstraintStack
 from service.model.snapshot import FloatArray, ModelSnapshot
 from service.solvers import _lapack
 
@@ -123,10 +124,12 @@ class SaturationLoop:
         self.m = m
         self.row_names = [f"{c.name}[{i}]" for c in self.constraints for i in range(c.dim)]
         self.max_iterations = config.max_iterations if config.max_iterations is not None else m + 1
-        self.Jc = np.zeros((m, n))
-        self.dJc = np.zeros(m)
-        self.lo = np.full(m, -np.inf)
-        self.hi = np.full(m, np.inf)
+        self.stack = ConstraintStack(self.constraints, n)
+        """The constraints' rows, stacked (their buffers are views of the stack's)."""
+        self.Jc = self.stack.J
+        self.dJc = self.stack.dJdq
+        self.lo = self.stack.lo
+        self.hi = self.stack.hi
         self.ddc = np.zeros(m)
         """Predicted constraint accelerations of the final solution [units/s²]."""
         self._vh = np.zeros(m)
@@ -187,11 +190,7 @@ class SaturationLoop:
         return np.asarray(np.linalg.inv(JS @ self._Mi @ JS.T), dtype=np.float64)
 
     def _gather(self, snap: ModelSnapshot, dt: float) -> None:
-        rows = [c.compute(snap, dt) for c in self.constraints]
-        np.concatenate([r.J for r in rows], out=self.Jc)
-        np.concatenate([r.dJdq for r in rows], out=self.dJc)
-        np.concatenate([r.ddc_min for r in rows], out=self.lo)
-        np.concatenate([r.ddc_max for r in rows], out=self.hi)
+        self.stack.compute(snap, dt)
         # Parts of the prediction that do not change within the cycle: J_c M⁻¹ τ_ext + J̇_c q̇,
         # and with the drift, J_c M⁻¹ (τ_ext - ν) + J̇_c q̇ (what c̈ would be with τ = g).
         np.dot(self.Jc, self.solver._a_ext, out=self._ddc0)

@@ -24,6 +24,7 @@ from service.solvers.base import Solver
 from service.solvers.projector import ProjectorSolver
 from service.solvers.sjs import SaturationConfig
 from service.solvers.successive import SuccessiveConfig, SuccessiveProjectorSolver
+from service.tasks.base import ImpedanceKind
 
 SOLVERS = [AugmentedProjectorSolver, SuccessiveProjectorSolver]
 DT = 1e-3
@@ -348,3 +349,42 @@ def test_m_inverse_orthonormal_saturation_matches_eq_3_19(
         np.testing.assert_allclose(sjs.Lambda_sat, Lam, rtol=1e-9)
         checked += 1
     assert checked >= 5
+
+
+@pytest.mark.parametrize("iwis", [False, True])
+def test_joint_closed_form_below_cut_levels_equals_the_eigen_path(
+    model: RobotModel, rng: np.random.Generator, iwis: bool
+) -> None:
+    """Walls on the task's own coordinates block task directions (their eigenvalues in N_sat
+    vanish and are cut): the closed form of the last joint task on the kept directions gives the
+    torque of the general eigen-decomposition path (joint_shortcut off) to rounding."""
+    kind = ImpedanceKind.IWIS if iwis else ImpedanceKind.OSC
+    limits = joint_box(model, margin=0.3, a_max=3.0)
+    wall = FrameWall("wall", "tcp", [1, 2], 7, c_min=[-2.0, -2.0], c_max=[2.0, 2.0], a_max=0.2)
+    solvers = []
+    for shortcut in (True, False):
+        task = FrameTask("tcp", "tcp", [0, 1, 2], 7, kind=kind)
+        cfg = AugmentedConfig(joint_shortcut=shortcut)
+        solver = AugmentedProjectorSolver(7, [task, JointDamping(7, 5.0)], [limits, wall], config=cfg)
+        solvers.append((task, solver))
+    reduced = 0
+    for _ in range(40):
+        q, dq = random_state(model, rng)
+        ddx = rng.normal(0.0, 3.0, 3)
+        err, derr = rng.normal(0.0, 0.02, 3), rng.normal(0.0, 0.1, 3)
+        tau_ext = rng.normal(0.0, 1.0, 7) * np.array([5.0, 5.0, 3.0, 3.0, 0.5, 0.2, 0.2])
+        snap = model.update(q, dq)
+        taus = []
+        for task, solver in solvers:
+            task.ddx, task.error, task.derror = ddx, err, derr
+            task.K = np.full(3, 50.0)
+            res = solver.solve(snap, 0.0, DT, tau_ext)
+            taus.append((res.tau.copy(), res.diag.stopped, solver.shortcut_used))
+            if res.diag.stopped:
+                solver.release_stop()
+        (t_fast, stop_fast, used), (t_ref, stop_ref, used_ref) = taus
+        assert stop_fast == stop_ref and not used_ref
+        np.testing.assert_allclose(t_fast, t_ref, atol=1e-8)
+        lv = solvers[0][1].levels[0]
+        reduced += used and lv.inv.kept < lv.k
+    assert reduced >= 5  # the closed form below a cut level was exercised
