@@ -134,3 +134,23 @@ def test_limits_hold_with_external_torque(
             assert isinstance(t0, FrameTask)
             np.testing.assert_allclose(frame_acc(snap, t0, ddq), t0.ddx, atol=1e-6)
     assert active > 0
+
+
+def test_a_failing_lower_level_keeps_the_level_above(model: RobotModel, rng: np.random.Generator) -> None:
+    from service.errors import SolverError
+
+    tasks = stack(2)
+    set_commands(tasks, rng)
+    strict = StrictQPSolver(7, tasks)
+    snap = regular_state(model, rng, tasks)
+
+    def fail() -> FloatArray:
+        raise SolverError("degenerate")
+
+    strict.levels[2].solve = fail  # type: ignore[method-assign]
+    res = strict.solve(snap, 0.0, DT, ZERO)
+    assert strict.degenerate_levels == 1
+    np.testing.assert_allclose(res.ddq, strict.levels[1].x, atol=1e-12)  # level 2's solution stands
+    strict.levels[0].solve = fail  # type: ignore[method-assign]
+    with pytest.raises(SolverError, match="degenerate"):
+        strict.solve(snap, 0.0, DT, ZERO)
