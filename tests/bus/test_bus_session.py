@@ -115,3 +115,18 @@ def test_inbox_recv_batch_returns_everything_queued_in_order():
             assert inbox.recv_batch(time.perf_counter() + 0.01) == []
         finally:
             inbox.close()
+
+
+def test_inbox_spin_receives_and_times_out():
+    with session() as s:
+        inbox = Inbox(s, "t/spin")
+        pub = s.declare_publisher("t/spin")
+        try:
+            t0 = time.perf_counter()
+            assert inbox.recv(t0 + 0.005, spin=0.002) is None
+            assert time.perf_counter() - t0 >= 0.005
+            pub.put(b"x")
+            smp = inbox.recv(time.perf_counter() + 1.0, spin=0.5)
+            assert smp is not None and smp.payload.to_bytes() == b"x"
+        finally:
+            inbox.close()
