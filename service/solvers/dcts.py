@@ -62,6 +62,7 @@ from service.config.base import StrictModel
 from service.constraints.base import Constraint
 from service.errors import ConfigError, SolverError
 from service.model.snapshot import FloatArray, ModelSnapshot
+from service.solvers import _lapack as lapack
 from service.solvers.qp_common import AugmentedProjectors, DenseQP, ProxQPSettings, QPOptions, QPSolverBase
 from service.solvers.singular import SingularityConfig
 from service.tasks.base import Task
@@ -217,7 +218,7 @@ class DCTSSolver(QPSolverBase):
         J = self.task_rows.J[: self.m_eq]  # the operational tasks are the first rows
         np.dot(snap.M_inv, J.T, out=self._MiJT)
         np.dot(J, self._MiJT, out=self._G)
-        return bool(np.linalg.eigvalsh(self._G)[0] > self.config.rank_threshold)
+        return bool(lapack.eigh(self._G)[0][0] > self.config.rank_threshold)
 
     def _solve_qp(self, snap: ModelSnapshot, t: float, dt: float) -> FloatArray:
         cfg = self.config

@@ -44,6 +44,7 @@ from pydantic import Field, field_validator
 from service.constraints.base import Constraint
 from service.errors import ConfigError
 from service.model.snapshot import FloatArray, ModelSnapshot
+from service.solvers import _lapack as lapack
 from service.solvers.qp_common import (
     AugmentedProjectors,
     DenseQP,
@@ -200,7 +201,7 @@ class GHCSolver(QPSolverBase):
         if self.has_reg:
             # The regularisation is measured where the null-space level reaches: range(J_r B₀).
             Ar = J[mt:] @ B[:, mt:]
-            w, V = np.linalg.eigh(Ar @ Ar.T)
+            w, V = lapack.eigh(Ar @ Ar.T)
             V = V * (w > 1e-10 * float(np.einsum("ij,ij->", J[mt:], J[mt:])))
             P = V @ V.T
             E[mt:] = P @ E[mt:]

@@ -45,6 +45,7 @@ from service.config.base import StrictModel
 from service.constraints.base import Constraint
 from service.errors import ConfigError, ShapeError, SolverError, check_shape
 from service.model.snapshot import FloatArray, ModelSnapshot
+from service.solvers import _lapack as lapack
 from service.solvers.base import Solver, SolverResult
 from service.solvers.projector import psd_damping
 from service.solvers.singular import SingularityConfig, SmoothInverse
@@ -540,9 +541,7 @@ class AugmentedProjectors:
             np.dot(M_inv, Jh.T, out=MiJhT)
             G = self.G[i]
             np.dot(Jh, MiJhT, out=G)
-            G += G.T
-            G *= 0.5
-            sig, V = np.linalg.eigh(G)
+            sig, V = lapack.eigh(G)  # symmetric by construction, the lower triangle is read
             self.sigma[i][:] = sig
             self.V[i][:] = V
             keep = self.keep[i]
@@ -682,14 +681,14 @@ class QPSolverBase(Solver):
         if m:
             v = self._v[:m]
             np.dot(self.rows.J, ddq, out=v)
-            # Active: within tol of a bound, i.e. outside the box shrunk by tol.
-            np.logical_or(v <= self.rows.lo + tol, v >= self.rows.hi - tol, out=active, casting="unsafe")
+            # Active: within tol of a bound (distance to the nearer bound, inf for inactive rows).
+            gap = np.minimum(v - self.rows.lo, self.rows.hi - v)
+            np.less_equal(gap, tol, out=active, casting="unsafe")
         vt = self._v[: self.nv]
         np.dot(snap.M, ddq, out=vt)
         ttol = 1e3 * tol
-        np.logical_or(
-            vt <= self.tau_lo + ttol, vt >= self.tau_hi - ttol, out=self.torque_active, casting="unsafe"
-        )
+        gap = np.minimum(vt - self.tau_lo, self.tau_hi - vt)
+        np.less_equal(gap, ttol, out=self.torque_active, casting="unsafe")
 
     # helpers shared by the subclasses -------------------------------------------------
 
