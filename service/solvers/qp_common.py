@@ -192,7 +192,9 @@ class DenseQP:
     """A persistent ProxSuite dense QP of fixed size, warm-started every cycle.
 
     ``min ½ xᵀ H x + gᵀ x  s.t.  A x = b,  l <= C x <= u``. The problem data live in the public
-    buffers ``H, g, A, b, C, l, u`` (fill them in place, unused rows at ±inf); `solve` passes
+    buffers ``H, g, A, b, C, l, u`` (fill them in place, unused rows at ±inf: ProxSuite 0.8 takes
+    infinite bounds as they are, tested with known solutions, so no large finite stand-in is
+    needed; ``n_eq = 0`` takes a (0, n) ``A``); `solve` passes
     them to ProxSuite: ``init`` on the first call, ``update`` without a new preconditioner
     afterwards, then ``solve`` from the previous solution. A failed warm-started solve is repeated
     once from a cold ``init`` (``cold_retry``); after a failure the results are cleared and the
