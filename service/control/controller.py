@@ -99,6 +99,7 @@ class Controller:
         self._cmd_tau = np.zeros(n)
         self._t0: float | None = None
         self._commanding = False
+        self._hint_ok = False
 
     @property
     def commanding(self) -> bool:
@@ -129,12 +130,17 @@ class Controller:
         """
         start = time.perf_counter()
         q = msg.measured_position
-        dq = self.velocity.update(q)
+        # The acceleration the model predicted for last cycle's torque corrects the half-period
+        # lag of the difference quotient (only while that torque was actually applied).
+        use_hint = self._commanding and self.result is not None and self._hint_ok
+        hint = self.result.ddq if (use_hint and self.result is not None) else None
+        dq = self.velocity.update(q, hint)
         active = msg.session_state == SessionState.COMMANDING_ACTIVE
         if not active:
             if self._commanding:
                 self.event(self.time_of(msg), "session", f"commanding ended ({msg.session_state.name})")
             self._commanding = False
+            self._hint_ok = False
             self._cmd_tau[:] = 0.0
             return CommandMessage(seq=msg.seq, joint_position=q.copy(), torque=self._cmd_tau.copy())
         if self._t0 is None:
@@ -147,6 +153,7 @@ class Controller:
             self._commanding = True
             self.event(t, "session", "commanding started")
         ok = True
+        self._hint_ok = False
         try:
             self.result = self.solver.solve(snap, t, self.dt, msg.external_torque)
             np.copyto(self._tau, self.result.tau)
@@ -166,6 +173,8 @@ class Controller:
                 self.event(t, "non_finite_torque", "solver returned a non-finite torque; damping sent")
         if self.guard.clamped != clamped_before:
             self.status.clamped += 1
+        # The prediction holds for the next period only if the solver's torque went out unchanged.
+        self._hint_ok = bool(ok and self.guard.clamped == clamped_before and np.isfinite(self._tau).all())
         self.status.cycles += 1
         self.status.compute_us = (time.perf_counter() - start) * 1e6
         return CommandMessage(seq=msg.seq, joint_position=q.copy(), torque=self._cmd_tau.copy())

@@ -11,10 +11,15 @@ from service.model.snapshot import FloatArray
 
 
 class VelocityEstimator:
-    """Filtered finite differences: first-order low-pass on ``(q_k - q_{k-1}) / dt``.
+    """Filtered finite differences with a half-period acceleration correction.
 
-    The discrete filter is ``v_k = v_{k-1} + α (Δq/dt - v_{k-1})`` with
-    ``α = 1 - exp(-2π f_c dt)``; ``cutoff_hz = inf`` gives the raw difference.
+    The difference ``(q_k - q_{k-1}) / dt`` is the mean velocity over the last period, i.e. the
+    velocity half a period ago. With the joint acceleration ``a`` that acted over that period
+    (the controller knows the acceleration its model predicted for the torque it sent), the
+    velocity at ``t_k`` is ``Δq/dt + a dt/2``, exact for a constant acceleration. Without a
+    prediction (``ddq=None``) the plain difference is used. A first-order low-pass follows:
+    ``v_k = v_{k-1} + α (raw - v_{k-1})`` with ``α = 1 - exp(-2π f_c dt)``; ``cutoff_hz = inf``
+    gives the raw value.
 
     Args:
         n: Number of joints.
@@ -47,13 +52,20 @@ class VelocityEstimator:
         self._v[:] = 0.0 if dq is None else dq
         self._primed = True
 
-    def update(self, q: FloatArray) -> FloatArray:
-        """Feed the next measured position; returns the velocity estimate (internal buffer)."""
+    def update(self, q: FloatArray, ddq: FloatArray | None = None) -> FloatArray:
+        """Feed the next measured position; returns the velocity estimate (internal buffer).
+
+        Args:
+            q: Measured joint positions [rad], shape (n,).
+            ddq: Joint acceleration over the last period [rad/s²], shape (n,), or None.
+        """
         if not self._primed:
             self.reset(q)
             return self._v
         np.subtract(q, self._q_prev, out=self._raw)
         self._raw *= 1.0 / self.dt
+        if ddq is not None:
+            self._raw += (0.5 * self.dt) * ddq
         self._raw -= self._v
         self._raw *= self.alpha
         self._v += self._raw

@@ -38,3 +38,22 @@ def test_rejects_bad_parameters():
         VelocityEstimator(2, 1e-3, 0.0)
     with pytest.raises(ConfigError, match="dt"):
         VelocityEstimator(2, 0.0, 10.0)
+
+
+def test_acceleration_hint_removes_half_period_lag():
+    dt = 1e-3
+    a = np.array([3.0, -2.0])
+    v0 = np.array([0.1, 0.4])
+    est_plain = VelocityEstimator(2, dt, math.inf)
+    est_hint = VelocityEstimator(2, dt, math.inf)
+    est_plain.reset(np.zeros(2), v0)
+    est_hint.reset(np.zeros(2), v0)
+    for k in range(1, 20):
+        t = k * dt
+        q = v0 * t + 0.5 * a * t**2
+        plain = est_plain.update(q).copy()
+        hinted = est_hint.update(q, a).copy()
+    v_true = v0 + a * t
+    np.testing.assert_allclose(hinted, v_true, atol=1e-12)
+    # the plain difference is the velocity half a period earlier
+    np.testing.assert_allclose(plain, v_true - a * dt / 2, atol=1e-12)
