@@ -10,7 +10,7 @@ keep fixed sizes and warm starts.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, ClassVar, NamedTuple
 
 import numpy as np
 
@@ -43,6 +43,9 @@ class ConstraintRows(NamedTuple):
 
 class Constraint(ABC):
     """A constraint with ``dim`` fixed rows for a robot with ``nv`` joints."""
+
+    constant_jacobian: ClassVar[bool] = False
+    """True when ``J_c`` is set once at construction and never changes (e.g. joint rows)."""
 
     def __init__(self, name: str, dim: int, nv: int) -> None:
         self.name = name

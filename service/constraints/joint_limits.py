@@ -112,6 +112,8 @@ class JointLimitConstraint(ShapedConstraint):
         name: Constraint name.
     """
 
+    constant_jacobian = True
+
     def __init__(self, nv: int, limits: ShapingLimits, *, name: str = "joint_limits") -> None:
         if limits.dim != nv:
             raise ConfigError(f"constraint {name!r}: expected limits for {nv} joints, got {limits.dim}")

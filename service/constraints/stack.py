@@ -86,6 +86,18 @@ class ConstraintStack:
                 else:
                     self._plain.append(con)
             s = e
+        self.unit = [-1] * m
+        """Per row: the joint ``i`` if the row is the constant unit row ``e_iᵀ`` (joint limits),
+        else -1 (lets a solver skip products with it)."""
+        s = 0
+        for con in self.constraints:
+            if con.constant_jacobian:
+                for k in range(con.dim):
+                    row = self.J[s + k]
+                    nz = np.flatnonzero(row)
+                    if len(nz) == 1 and row[nz[0]] == 1.0:
+                        self.unit[s + k] = int(nz[0])
+            s += con.dim
         self.limits = ShapingLimits(*(np.concatenate(arrs) for arrs in zip(*parts, strict=True)))
         """The limits of every row (free rows for constraints that shape their own box)."""
         w.prepare(self.limits)

@@ -37,9 +37,16 @@ from service.tasks.base import Task
 
 
 class AugmentedConfig(ProjectorConfig):
-    """Configuration of `AugmentedProjectorSolver` (``kind: augmented``)."""
+    """Configuration of `AugmentedProjectorSolver` (``kind: augmented``).
+
+    Attributes:
+        closed_form: For one OSC task above a last joint task, compute the hierarchy as the
+            least-distance problem it is equivalent to (`AugmentedProjectorSolver._fast_begin`);
+            false: Algorithm 1 level by level (the same torque, slower).
+    """
 
     kind: Literal["augmented"] = "augmented"
+    closed_form: bool = True
 
 
 class AugmentedProjectorSolver(ProjectorSolver):
@@ -53,6 +60,7 @@ class AugmentedProjectorSolver(ProjectorSolver):
     """
 
     name = "augmented"
+    _tau_from_acc = True
 
     def __init__(
         self,
@@ -62,7 +70,9 @@ class AugmentedProjectorSolver(ProjectorSolver):
         *,
         config: AugmentedConfig | None = None,
     ) -> None:
-        super().__init__(nv, tasks, constraints, config=config or AugmentedConfig())
+        cfg = config or AugmentedConfig()
+        super().__init__(nv, tasks, constraints, config=cfg)
+        self._closed_form = cfg.closed_form
         n = nv
         # Projector applied to each level (level 0: I, or N_sat below a saturation task).
         self._Ns: list[FloatArray] = [self._N0] + [np.zeros((n, n)) for _ in self.levels[1:]]
@@ -71,13 +81,32 @@ class AugmentedProjectorSolver(ProjectorSolver):
         self._y = np.zeros(self._rows.shape[0])
         self._A = np.zeros_like(self._rows)  # rows above a last joint task when a level was cut
         self._n_valid = 0  # projectors _Ns[0 .. _n_valid] are those of the last call
+        # Closed form of "one OSC task above a last joint task" (see `_fast_begin`).
+        k1 = self.levels[0].k
+        mm = self._mm
+        self._Li1 = np.zeros((k1, k1))  # J₁ M⁻¹ J₁ᵀ of the cycle
+        self._LiS = np.zeros((k1, k1))  # Ĵ₁ M⁻¹ Ĵ₁ᵀ below the saturated rows
+        self._CC = np.zeros((k1, k1))
+        self._Ct = np.zeros((mm, k1))  # row k: J₁ M⁻¹ u_kᵀ (u_k the M⁻¹-orthonormal saturated rows)
+        self._kk = k1  # task rows in the closed form (kept directions of task 1)
+        self._fast = False  # the closed form holds for the current solution
+        self._fast_top = False
+        self._fast_snap: ModelSnapshot | None = None
+        self._all_rows = False  # task 1's rows of B hold J₁ (all rows) this cycle
 
     def projector(self, i: int) -> FloatArray:
         """The projector ``Nᵢ`` applied to task ``i`` in the last call (read-only view).
 
         A projector the last call did not need (the one above a last joint task that used the
-        closed form) is computed here from the levels' buffers of that call.
+        closed form) is computed here from the levels' buffers of that call (after the closed
+        form of `_fast_begin`, the hierarchy is first evaluated again for that call).
         """
+        if self._n_valid < 0 and self._fast_snap is not None:
+            acc = self._acc.copy()
+            if self._fast_top and self.sjs is not None:
+                self.sjs._level(self.sjs.m_sat)
+            self._hierarchy(self._fast_snap, self._fast_top)
+            np.copyto(self._acc, acc)
         for k in range(self._n_valid + 1, i + 1):
             lv = self.levels[k - 1]
             above = self._Ns[k - 1] if k - 1 or self._top else self._eye
@@ -131,9 +160,110 @@ class AugmentedProjectorSolver(ProjectorSolver):
             np.subtract(self._eye if N is None else N, self._NN, out=Nn)
             N = Nn
             self._n_valid = i + 1
-        np.dot(self._f, self._Jh, out=self._tau)
-        if top:
-            self._tau += self._tau0
+
+    # ------------------------------------------------------------------ closed form
+
+    def _fast_begin(self, snap: ModelSnapshot) -> bool:
+        """One OSC task above a last joint task: the hierarchy as a least-distance problem.
+
+        When task 1's projected inertia is inverted exactly or cut (`SmoothInverse.clean`,
+        kept directions ``V``) and the last task has ``J = I`` (`_joint_shortcut_ok`), the
+        hierarchy of Algorithm 1 realises ``B q̈ = β`` exactly, ``B = [J_sat; Vᵀ J₁]``,
+        ``β = [J_sat q̈_sat; Vᵀ (ẍ₁ - J̇₁ q̇)]``, and the last task's acceleration is the
+        Euclidean projection of its residual on the null space of ``B`` (`_joint_last`), so
+
+            q̈ = q̈₂ + Bᵀ (B Bᵀ)⁻¹ (β - B q̈₂),   q̈₂ = ẍ₂ - J̇₂ q̇   (the last task's command),
+
+        and ``τ = M q̈ + ν``: the same torque as Algorithm 1 (tested against it). A saturated
+        row changes ``B`` by one row and task 1's projected inverse inertia by a rank-one term,
+        ``Ĵ₁ M⁻¹ Ĵ₁ᵀ = J₁ M⁻¹ J₁ᵀ - Σ_k c_k c_kᵀ``, ``c_k = J₁ M⁻¹ u_kᵀ`` (`_fast_update`); no
+        hierarchy pass is needed.
+        """
+        self._fast = False
+        self._all_rows = False
+        levels = self.levels
+        if not self._closed_form or len(levels) != 2 or levels[0].iwis:
+            return False
+        if not self._joint_shortcut_ok(levels[1], snap, True):
+            return False
+        lv = levels[0]
+        J1 = lv.terms.J
+        np.dot(J1, snap.M_inv, out=lv.JhMi)
+        np.dot(J1, lv.JhMi.T, out=self._Li1)
+        lv.inv.inverse(self._Li1, lv.L, 0)
+        if not lv.inv.clean:
+            return False
+        self._fast = True
+        self._fast_snap = snap
+        self._fast_top = False
+        self._task_rows(lv)
+        self._least_distance(0)
+        return True
+
+    def _fast_update(self, snap: ModelSnapshot, m: int, rebuilt: bool) -> bool:
+        if not self._fast:
+            return False
+        sjs = self.sjs
+        if sjs is None:  # pragma: no cover - only the SJS loop calls this
+            return False
+        lv = self.levels[0]
+        J1 = lv.terms.J
+        Ct = self._Ct[:m]
+        if rebuilt:
+            np.dot(sjs._W[:m], J1.T, out=Ct)
+        else:
+            np.dot(J1, sjs._W[m - 1], out=Ct[m - 1])
+        np.dot(Ct.T, Ct, out=self._CC)
+        np.subtract(self._Li1, self._CC, out=self._LiS)
+        lv.inv.inverse(self._LiS, lv.L, 1)
+        if not lv.inv.clean:
+            self._fast = False
+            return False
+        self._fast_top = True
+        self._task_rows(lv)
+        self._least_distance(m)
+        return True
+
+    def _task_rows(self, lv: _Level) -> None:
+        """Task 1's rows of ``B`` and ``β``: all rows, or ``Vᵀ J₁`` on its kept directions."""
+        inv = lv.inv
+        mm = self._mm
+        J1 = lv.terms.J
+        if inv.vectors is None or inv.kept == lv.k:
+            if not self._all_rows:  # J₁ and ẍ₁ - J̇₁q̇ not yet in the buffers this cycle
+                np.copyto(lv.Jh, J1)
+                np.copyto(self._beta[mm : mm + lv.k], lv.r0)
+                self._all_rows = True
+            self._kk = lv.k
+        else:
+            kk = inv.kept
+            V = inv.vectors[:, lv.k - kk :]
+            np.dot(V.T, J1, out=self._rows[mm : mm + kk])
+            np.dot(V.T, lv.r0, out=self._beta[mm : mm + kk])
+            self._kk = kk
+            self._all_rows = False
+        self._n_valid = -1  # the levels' buffers do not hold the hierarchy's quantities
+        self.shortcut_used = True
+
+    def _least_distance(self, m: int) -> None:
+        """``q̈ = q̈₂ + Bᵀ (B Bᵀ)⁻¹ (β - B q̈₂)`` for the m saturated rows and task 1's rows."""
+        mm = self._mm
+        B = self._rows[mm - m : mm + self._kk]
+        q2 = self.levels[-1].r0
+        a = self._acc
+        rows = B.shape[0]
+        if rows == 0:
+            np.copyto(a, q2)
+            return
+        y = self._y[:rows]
+        np.dot(B, q2, out=y)
+        np.subtract(self._beta[mm - m : mm + self._kk], y, out=y)
+        G = self._G[rows]
+        np.dot(B, B.T, out=G)
+        np.dot(_lapack.solve(G, y), B, out=a)
+        a += q2
+
+    # ------------------------------------------------------------------ hierarchy helpers
 
     def _joint_last(self, lv: _Level, snap: ModelSnapshot, top: bool, reduced: bool) -> None:
         """Last level ``J = I`` below exactly inverted or cut levels (see `_joint_shortcut_ok`).
@@ -142,7 +272,7 @@ class AugmentedProjectorSolver(ProjectorSolver):
         the same null space as the levels' Jacobians; for a level with cut directions only its
         kept directions ``V_keepᵀ Ĵ``, the rows its exact projector removes), the task's
         acceleration is ``Π r``, ``Π = I - Aᵀ (A Aᵀ)⁻¹ A``, ``r = q̈_cmd - a``, and its torque
-        ``M Π r`` (``= Nᵢ f̂ᵢ`` of Algorithm 1).
+        ``M Π r`` (``= Nᵢ f̂ᵢ`` of Algorithm 1; `solve` forms the total from the acceleration).
         """
         self.shortcut_used = True
         s = lv.s
@@ -163,9 +293,7 @@ class AugmentedProjectorSolver(ProjectorSolver):
                     k += inv.kept
             A = buf[:k]
         a, r = self._acc, lv.r
-        terms = lv.terms
-        np.subtract(terms.ddx, a, out=r)
-        r -= terms.dJdq
+        np.subtract(lv.r0, a, out=r)
         rows = A.shape[0]
         if rows:
             G = self._G[rows]
@@ -175,8 +303,3 @@ class AugmentedProjectorSolver(ProjectorSolver):
             np.dot(_lapack.solve(G, y), A, out=self._vn)
             r -= self._vn  # r <- Π r
         a += r
-        np.dot(self._f[:s], self._Jh[:s], out=self._tau)
-        if top:
-            self._tau += self._tau0
-        np.dot(snap.M, r, out=self._vn)
-        self._tau += self._vn

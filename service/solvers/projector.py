@@ -80,6 +80,7 @@ class _Level:
         self.L = np.zeros((k, k))  # Λ̂ (regularised)
         self.D = np.zeros((k, k))  # IWIS damping matrix
         self.r = np.zeros(k)  # residual acceleration
+        self.r0 = np.zeros(k)  # ẍ - J̇ q̇ of this cycle (the residual at a = 0)
         self.fk = np.zeros(k)  # IWIS spring-damper part
         self.X = np.zeros((k, nv))  # Λ̂ Ĵ M⁻¹ (projector update)
         self.eq = np.zeros((k, nv), dtype=bool)
@@ -104,6 +105,8 @@ class ProjectorSolver(Solver):
     """
 
     name = "projector"
+    _tau_from_acc = False
+    """True when `_hierarchy` leaves only the acceleration; `solve` then sets ``τ = M q̈ + ν``."""
 
     def __init__(
         self,
@@ -155,6 +158,9 @@ class ProjectorSolver(Solver):
         self._vn = np.zeros(n)
         self._vn2 = np.zeros(n)
         self._G = [np.zeros((k, k)) for k in range(self._rows.shape[0] + 1)]
+        # Right-hand sides of the rows of _rows in the closed forms: J_c q̈ of a saturated row
+        # (written by the SJS loop), ẍ - J̇ q̇ of a task's rows.
+        self._beta = np.zeros(self._rows.shape[0])
         self._joint_ok = False
         self.shortcut_used = False
         """True when the last `_hierarchy` call used the ``J = I`` shortcut for the last task."""
@@ -195,7 +201,9 @@ class ProjectorSolver(Solver):
         diag.iterations = 0
         diag.stopped = False
         for lv in self.levels:
-            lv.terms = lv.task.compute(snap, t)
+            terms = lv.task.compute(snap, t)
+            lv.terms = terms
+            np.subtract(terms.ddx, terms.dJdq, out=lv.r0)
         self._check_joint_shortcut(snap)
         Mi = snap.M_inv
         np.dot(Mi, snap.nu, out=self._a_nu)
@@ -203,15 +211,20 @@ class ProjectorSolver(Solver):
         np.dot(Mi, tau_ext, out=self._a_ext)
         if self.sjs is not None:
             self.sjs.run(snap, dt)
-        else:
+        elif not self._fast_begin(snap):
             self._hierarchy(snap, top=False)
+        if self._tau_from_acc:  # τ (without g) from the hierarchy's acceleration: M q̈ + ν
+            np.dot(snap.M, self._acc, out=self._tau)
+            self._tau += snap.nu
         np.add(self._tau, snap.g, out=res.tau)
         np.add(self._acc, self._a_ext, out=res.ddq)
         return res
 
     @abstractmethod
     def _hierarchy(self, snap: ModelSnapshot, top: bool) -> None:
-        """Compute the torque of the tasks into ``_tau`` (no g) and the acceleration ``_acc``.
+        """Compute the tasks' acceleration ``_acc`` and (unless ``_tau_from_acc``) torque ``_tau``.
+
+        With ``_tau_from_acc``, `solve` forms the torque (no g) once from ``_acc``.
 
         Args:
             snap: The snapshot.
@@ -219,6 +232,24 @@ class ProjectorSolver(Solver):
                 torque, null-space projector and acceleration are in ``_tau0, _N0, _a0``. The
                 SJS loop calls ``top=False`` first in every cycle.
         """
+
+    def _fast_begin(self, snap: ModelSnapshot) -> bool:
+        """Closed form of this cycle's hierarchy without saturated rows, if the solver has one.
+
+        Returns:
+            True when ``_acc`` was set (the SJS loop then calls `_fast_update` after each
+            saturated row); False: the caller runs `_hierarchy`.
+        """
+        return False
+
+    def _fast_update(self, snap: ModelSnapshot, m: int, rebuilt: bool) -> bool:
+        """Closed form after the m-th saturated row (or a rebuilt saturation set), if possible.
+
+        Returns:
+            True when ``_acc`` was updated; False: the caller builds the saturation level's
+            ``_N0, _a0`` and runs `_hierarchy` (for the rest of the cycle).
+        """
+        return False
 
     # ------------------------------------------------------------------ helpers
 
@@ -253,11 +284,9 @@ class ProjectorSolver(Solver):
             a: Joint acceleration that the torques above produce, including ``-M⁻¹ν``.
             slot: Call slot of the smooth inversion (0 without, 1 with a saturation task above).
         """
-        terms = lv.terms
         r = lv.r
-        np.dot(terms.J, a, out=r)
-        r += terms.dJdq
-        np.subtract(terms.ddx, r, out=r)
+        np.dot(lv.terms.J, a, out=r)
+        np.subtract(lv.r0, r, out=r)
         lv.inv.inverse(lv.Li, lv.L, slot)
         if not lv.iwis:
             return np.dot(lv.L, r, out=lv.f)

@@ -134,9 +134,12 @@ class SaturationLoop:
         """Predicted constraint accelerations of the final solution [units/s²]."""
         self._vh = np.zeros(m)
         self._vl = np.zeros(m)
-        self._mask = np.zeros(m)  # 0 free, -inf saturated or skipped
-        self._ddc0 = np.zeros(m)
-        self._drift = np.zeros(m)
+        self._y = np.zeros(m)  # J_c q̈ of the current solution (without τ_ext)
+        self._ddc0 = np.zeros(m)  # J_c M⁻¹ τ_ext + J̇_c q̇
+        # Bounds on J_c q̈: [c̈_min, c̈_max] - ddc0; ∓inf for rows saturated or skipped.
+        self._hi_w = np.zeros(m)
+        self._lo_w = np.zeros(m)
+        self._unit = self.stack.unit
         self.m_max = solver._mm
         mm = self.m_max
         self.sat_rows: list[int] = []
@@ -165,6 +168,7 @@ class SaturationLoop:
         self._stop_acc = np.zeros(n)
         self._Mi: FloatArray | None = None
         self._changed = False
+        self._rebuilt = False
         self.stopped = False
         """True while the stop strategy is latched."""
 
@@ -176,6 +180,18 @@ class SaturationLoop:
     def m_sat(self) -> int:
         """Number of rows saturated so far in this cycle."""
         return len(self.sat_rows)
+
+    @property
+    def tau_sat(self) -> FloatArray:
+        """The saturation task's torque ``J_satᵀ f_sat`` [Nm] of the last cycle (computed here)."""
+        m = self.m_sat
+        return np.asarray(self._F[:m] @ self._U[:m], dtype=np.float64)
+
+    @property
+    def N_sat(self) -> FloatArray:
+        """The null-space projector ``I - J_satᵀ Λ_sat J_sat M⁻¹`` of the last cycle (computed here)."""
+        m = self.m_sat
+        return np.asarray(np.eye(self.solver.nv) - self._U[:m].T @ self._W[:m], dtype=np.float64)
 
     @property
     def Lambda_sat(self) -> FloatArray:
@@ -195,18 +211,31 @@ class SaturationLoop:
         # and with the drift, J_c M⁻¹ (τ_ext - ν) + J̇_c q̇ (what c̈ would be with τ = g).
         np.dot(self.Jc, self.solver._a_ext, out=self._ddc0)
         self._ddc0 += self.dJc
-        np.dot(self.Jc, self.solver._a_nu, out=self._drift)
-        self._drift += self._ddc0
+        np.subtract(self.hi, self._ddc0, out=self._hi_w)
+        np.subtract(self.lo, self._ddc0, out=self._lo_w)
 
-    def _predict(self, masked: bool) -> tuple[int, float]:
-        """Predicted ``c̈`` of the current solution; returns the worst free row and its violation."""
-        np.dot(self.Jc, self.solver._acc, out=self.ddc)
-        self.ddc += self._ddc0
-        np.subtract(self.ddc, self.hi, out=self._vh)
-        np.subtract(self.lo, self.ddc, out=self._vl)
+    def _drift(self, j: int) -> float:
+        """``c̈_drift`` of row ``j``: its ``c̈`` at ``τ = g``, ``J_c M⁻¹(τ_ext - ν) + J̇_c q̇``."""
+        i = self._unit[j]
+        a_nu = self.solver._a_nu
+        return float(self._ddc0[j]) + (float(a_nu[i]) if i >= 0 else float(np.dot(self.Jc[j], a_nu)))
+
+    def _block(self, j: int) -> None:
+        """Take row ``j`` out of the violation search (saturated or skipped)."""
+        self._hi_w[j] = math.inf
+        self._lo_w[j] = -math.inf
+
+    def _unblock(self, j: int) -> None:
+        self._hi_w[j] = self.hi[j] - self._ddc0[j]
+        self._lo_w[j] = self.lo[j] - self._ddc0[j]
+
+    def _predict(self) -> tuple[int, float]:
+        """``J_c q̈`` of the current solution; returns the worst free row and its violation."""
+        y = self._y
+        np.dot(self.Jc, self.solver._acc, out=y)
+        np.subtract(y, self._hi_w, out=self._vh)
+        np.subtract(self._lo_w, y, out=self._vl)
         np.maximum(self._vh, self._vl, out=self._vh)
-        if masked:
-            self._vh += self._mask
         j = int(self._vh.argmax())
         return j, float(self._vh[j])
 
@@ -227,19 +256,19 @@ class SaturationLoop:
         self._gather(snap, dt)
         if self.sat_rows or self.redundant_rows or self.exchanges:
             diag.active[:] = 0.0
-            self._mask[:] = 0.0
             self.sat_rows.clear()
             self.redundant_rows.clear()
             self.exchanges = 0
         if self.stopped:
             self._stop(snap, event=None)
             return
-        s._hierarchy(snap, top=False)
+        fast = s._fast_begin(snap)
+        if not fast:
+            s._hierarchy(snap, top=False)
         tol = self.config.tolerance
-        masked = False
         others = 0  # passes that skipped or exchanged a row (at most one per row and kind)
         while True:
-            j, v = self._predict(masked)
+            j, v = self._predict()
             if not v > tol:
                 break
             if len(self.sat_rows) >= self.max_iterations or others > 2 * self.m:
@@ -248,18 +277,23 @@ class SaturationLoop:
                     f"{self.row_names[j]} still violated by {v:.3g}"
                 )
                 break
-            masked = True
             before = len(self.sat_rows)
             self._changed = True
+            self._rebuilt = False
             why = self._saturate(snap, j)
             if why:
                 self._conflict(snap, j, why)
                 return
-            diag.iterations = len(self.sat_rows)
-            if len(self.sat_rows) == before:
+            m = len(self.sat_rows)
+            diag.iterations = m
+            if m == before:
                 others += 1
             if self._changed:
-                s._hierarchy(snap, top=True)
+                fast = fast and s._fast_update(snap, m, self._rebuilt)
+                if not fast:
+                    self._level(m)
+                    s._hierarchy(snap, top=True)
+        np.add(self._y, self._ddc0, out=self.ddc)
 
     # ------------------------------------------------------------------ saturation level
 
@@ -272,14 +306,22 @@ class SaturationLoop:
         Mi = snap.M_inv
         row = self.Jc[j]
         hi_j, lo_j = float(self.hi[j]), float(self.lo[j])
-        t = hi_j if float(self.ddc[j]) > hi_j else lo_j
+        t = hi_j if float(self._y[j]) > float(self._hi_w[j]) else lo_j
         m = len(self.sat_rows)
-        w = self._w
-        np.dot(Mi, row, out=w)
-        alpha = float(np.dot(row, w))
+        i = self._unit[j]
+        if i >= 0:  # e_iᵀ: M⁻¹ e_i is a column of M⁻¹ (= row, symmetric), b_k = (M⁻¹ u_kᵀ)_i
+            w = Mi[i]
+            alpha = float(w[i])
+        else:
+            w = self._w
+            np.dot(Mi, row, out=w)
+            alpha = float(np.dot(row, w))
         if m:
-            b = self._b[:m]
-            np.dot(self._U[:m], w, out=b)
+            if i >= 0:
+                b = self._W[:m, i]
+            else:
+                b = self._b[:m]
+                np.dot(self._U[:m], w, out=b)
             jp, wp = self._jp, self._wp
             np.dot(b, self._U[:m], out=jp)
             np.subtract(row, jp, out=jp)
@@ -293,12 +335,12 @@ class SaturationLoop:
             return f"row {self.row_names[j]} has a zero Jacobian"
         # Written so that NaN counts as dependent.
         if not delta >= self.config.conflict_tolerance * alpha:
-            implied = float(self._drift[j]) + bf
+            implied = self._drift(j) + bf
             tol = self.config.tolerance
             if not lo_j - tol <= implied <= hi_j + tol:
                 return self._exchange(snap, j, implied)
             if m == self.m_max or not delta > _NEGLIGIBLE * alpha:
-                self._mask[j] = -math.inf
+                self._block(j)
                 self.redundant_rows.append(j)
                 self._changed = False  # the solution is unchanged
                 return ""
@@ -315,23 +357,24 @@ class SaturationLoop:
         s = self.solver
         m = len(self.sat_rows)
         sq = math.sqrt(delta)
-        self._F[m] = (t - float(self._drift[j]) - bf) / sq
+        self._F[m] = (t - self._drift(j) - bf) / sq
         np.multiply(jp, 1.0 / sq, out=self._U[m])
         np.multiply(wp, 1.0 / sq, out=self._W[m])
         k = self.m_max - 1 - m
         self.JS[k] = self.Jc[j]
         self.dJS[k] = self.dJc[j]
         self.target[k] = t
-        self._mask[j] = -math.inf
+        s._beta[k] = t - self._ddc0[j]  # J_c q̈ of the row (q̈ without τ_ext)
+        self._block(j)
         self.sat_rows.append(j)
         s.result.diag.active[j] = 1.0
-        self._level(m + 1)
 
     def _level(self, m: int) -> None:
         """The saturation task's torque, null-space projector and acceleration for ``m`` rows."""
         s = self.solver
         F, U, W = self._F[:m], self._U[:m], self._W[:m]
-        np.dot(F, U, out=s._tau0)
+        if not s._tau_from_acc:
+            np.dot(F, U, out=s._tau0)
         np.dot(F, W, out=s._a0)
         s._a0 += s._a_nu
         np.dot(U.T, W, out=self._NN)
@@ -397,18 +440,19 @@ class SaturationLoop:
             return why
         if released < 0:  # every row moved to its other bound: row j is then consistent
             self._rebuild(snap, list(zip(rows, targets, strict=True)))
-            self._mask[j] = -math.inf
+            self._block(j)
             self.redundant_rows.append(j)
         else:
             order = [(i, targets[k]) for k, i in enumerate(rows) if k != released]
             order.append((j, t))
             self._rebuild(snap, order)
-            self._mask[rows[released]] = 0.0
+            self._unblock(rows[released])
         self.exchanges += 1
         return ""
 
     def _rebuild(self, snap: ModelSnapshot, order: list[tuple[int, float]]) -> None:
         """Rebuild the saturation level from scratch for ``(row, c̈_sat)`` pairs, in order."""
+        self._rebuilt = True
         diag = self.solver.result.diag
         for i in self.sat_rows:
             diag.active[i] = 0.0

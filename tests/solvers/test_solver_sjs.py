@@ -343,9 +343,9 @@ def test_m_inverse_orthonormal_saturation_matches_eq_3_19(
         Lam = np.linalg.inv(JS @ Mi @ JS.T)
         drift = JS @ Mi @ (tau_ext - snap.nu) + sjs.dJS[sjs.m_max - m :]
         f = Lam @ (c_sat - drift)
-        np.testing.assert_allclose(solver._tau0, JS.T @ f, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(sjs.tau_sat, JS.T @ f, rtol=1e-9, atol=1e-9)
         N = np.eye(7) - JS.T @ Lam @ JS @ Mi
-        np.testing.assert_allclose(solver._N0, N, atol=1e-9)
+        np.testing.assert_allclose(sjs.N_sat, N, atol=1e-9)
         np.testing.assert_allclose(sjs.Lambda_sat, Lam, rtol=1e-9)
         checked += 1
     assert checked >= 5
@@ -356,15 +356,16 @@ def test_joint_closed_form_below_cut_levels_equals_the_eigen_path(
     model: RobotModel, rng: np.random.Generator, iwis: bool
 ) -> None:
     """Walls on the task's own coordinates block task directions (their eigenvalues in N_sat
-    vanish and are cut): the closed form of the last joint task on the kept directions gives the
-    torque of the general eigen-decomposition path (joint_shortcut off) to rounding."""
+    vanish and are cut): the least-distance closed form (OSC) and the last joint task's closed
+    form in the hierarchy on the kept directions give the torque of the general
+    eigen-decomposition path (joint_shortcut off) to rounding."""
     kind = ImpedanceKind.IWIS if iwis else ImpedanceKind.OSC
     limits = joint_box(model, margin=0.3, a_max=3.0)
     wall = FrameWall("wall", "tcp", [1, 2], 7, c_min=[-2.0, -2.0], c_max=[2.0, 2.0], a_max=0.2)
     solvers = []
-    for shortcut in (True, False):
+    for shortcut, closed in ((True, True), (True, False), (False, False)):
         task = FrameTask("tcp", "tcp", [0, 1, 2], 7, kind=kind)
-        cfg = AugmentedConfig(joint_shortcut=shortcut)
+        cfg = AugmentedConfig(joint_shortcut=shortcut, closed_form=closed)
         solver = AugmentedProjectorSolver(7, [task, JointDamping(7, 5.0)], [limits, wall], config=cfg)
         solvers.append((task, solver))
     reduced = 0
@@ -382,9 +383,10 @@ def test_joint_closed_form_below_cut_levels_equals_the_eigen_path(
             taus.append((res.tau.copy(), res.diag.stopped, solver.shortcut_used))
             if res.diag.stopped:
                 solver.release_stop()
-        (t_fast, stop_fast, used), (t_ref, stop_ref, used_ref) = taus
-        assert stop_fast == stop_ref and not used_ref
+        (t_fast, stop_fast, used), (t_hier, stop_hier, used_hier), (t_ref, stop_ref, used_ref) = taus
+        assert stop_fast == stop_hier == stop_ref and not used_ref and used == used_hier
         np.testing.assert_allclose(t_fast, t_ref, atol=1e-8)
+        np.testing.assert_allclose(t_hier, t_ref, atol=1e-8)
         lv = solvers[0][1].levels[0]
         reduced += used and lv.inv.kept < lv.k
     assert reduced >= 5  # the closed form below a cut level was exercised
