@@ -294,6 +294,10 @@ class DriverNode:
             self.counters.errors.append(f"simulation diverged: {exc}")
             log.error("simulation diverged: %s", exc)
             code = 3
+        except Exception as exc:
+            self.counters.errors.append(f"{type(exc).__name__}: {exc}")
+            log.exception("driver loop failed")
+            code = 1
         finally:
             self.wall_end = time.perf_counter()
             if self.summary_path is not None:

@@ -7,7 +7,8 @@ the late-reply and missed fractions, the time spent per connection quality and t
 drops. In the same run it measures two floors with the same placement: a raw-UDP ping-pong
 between two Python processes and a Zenoh ping-pong through the project's bus layer, both paced
 at 1 kHz with a 450-byte message. Then it runs each solver in lockstep for ``--lockstep-cycles``
-and reports the throughput against real time.
+and reports the throughput against real time. For DCTS the scenario's stack is cut after its
+first joint-space task, which becomes an OSC posture (DCTS takes one, last, OSC joint task).
 
     .venv/bin/python tools/bench_cell.py                       # short: 20 s per realtime run
     .venv/bin/python tools/bench_cell.py --duration 600        # the full 10-minute runs
@@ -202,6 +203,16 @@ def write_cell(tmp: Path, scenario: Path, solver: dict[str, Any], mode: str, drv
     sc = yaml.safe_load(scenario.read_text(encoding="utf-8"))
     sc["robot"] = str((scenario.parent / sc["robot"]).resolve())
     sc["controller"]["solver"] = solver
+    if solver["kind"] == "dcts":
+        # DCTS takes one joint-space task, the last one, and OSC only: keep the stack up to the
+        # first joint-space task, made an OSC posture
+        tasks = sc["controller"]["tasks"]
+        joint = ("joint_posture", "joint_damping")
+        first = next((i for i, t in enumerate(tasks) if t["kind"] in joint), None)
+        if first is not None:
+            last = {"kind": "joint_posture", "name": tasks[first].get("name", "posture"), "stiffness": 20.0,
+                    "damping_ratio": 1.0}
+            sc["controller"]["tasks"] = [*tasks[:first], last]
     sc["name"] = f"{sc['name']}_{solver['kind']}"
     sc_path = tmp / f"scenario_{tag}.yaml"
     sc_path.write_text(yaml.safe_dump(sc, sort_keys=False), encoding="utf-8")
@@ -236,7 +247,10 @@ def run_cell(cell: Path, tmp: Path, tag: str, driver_args: list[str], timeout: f
     drv = subprocess.Popen([*phri, "driver", str(cell), *driver_args, "--summary", str(summary),
                             "--latency-log", str(lat)], stdout=log, stderr=log)
     try:
-        drv.wait(timeout=timeout)
+        try:
+            drv.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            print(f"  {tag}: no end after {timeout:.0f} s (the session never ran long enough)", flush=True)
     finally:
         for p in (drv, ctl):
             if p.poll() is None:
@@ -308,7 +322,7 @@ def main() -> int:
                 results["realtime"][f"{placement}/{solver}"] = {"skipped": err[-300:]}
                 print(f"[{placement}] {solver}: skipped: {err[-300:]}", flush=True)
                 continue
-            st = run_cell(cell, tmp, tag, ["--duration", str(a.duration)], timeout=a.duration * 3 + 120)
+            st = run_cell(cell, tmp, tag, ["--duration", str(a.duration)], timeout=a.duration * 2 + 30)
             res = realtime_result(st)
             results["realtime"][f"{placement}/{solver}"] = res
             print(f"[{placement}] {solver}: {json.dumps(res)}", flush=True)

@@ -215,8 +215,13 @@ class ControllerNode:
         log.info("controller %s up: %s mode, solver %s, %d tasks, %d constraint rows, connecting to %s",
                  self.setup.entry.name, self.mode, self.setup.scenario.controller.solver.kind,
                  len(self.ctrl.tasks), self.ctrl.solver.n_rows, bus.connect)
+        code = 0
         try:
             self._loop(stop, inbox, cmd_pub, diag_pub, presence, watch)
+        except Exception as exc:  # a bug: stop answering (the robot's session ends and it stops)
+            self.errors.append(f"{type(exc).__name__}: {exc}")
+            log.exception("controller loop failed; the robot stops when its session ends")
+            code = 1
         finally:
             if self.summary_path is not None:
                 self.summary_path.parent.mkdir(parents=True, exist_ok=True)
@@ -232,7 +237,7 @@ class ControllerNode:
             close_session(session)
             log.info("controller %s stopped (%s) after %d cycles", self.setup.entry.name, stop.name or "done",
                      self.cycles)
-        return 0
+        return code
 
     def _loop(self, stop: StopFlag, inbox: Inbox, cmd_pub: Any, diag_pub: Any, presence: Presence,
               watch: PeerWatch) -> None:
