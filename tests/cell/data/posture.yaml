@@ -15,7 +15,7 @@ controller:
   tasks:
     - kind: joint_posture
       target: {deg: [20, 40, -10, -70, 10, 50, 10]}
-      stiffness: 60
+      stiffness: 25
     - kind: joint_damping
       damping: 5
   constraints:
