@@ -1,0 +1,371 @@
+"""Thesis chapter 6 (DCTS against projector and QP solvers): figures and numbers of ``configs/studies/ch6_*``.
+
+Figure functions follow the study interface ``fn(study: StudyResult, out_dir: Path) -> list[Path]``
+and each writes ``ch6_summary_<name>.json`` with the measured numbers:
+
+- `rotation_figures`: 6.2.1 rotation task (Fig. 6.1-6.2): task error, acceleration energy,
+  task-space and null-space kinetic energy per solver, and the ratios to the OSC run;
+- `drill_figures`: drill teaching (Fig. 6.3-6.4): energies, motion of the tool, task error;
+- `payload_figures`: 6.2.2 unmodelled payload (Fig. 6.10): acceleration energy and the tool's
+  motion, with the sign of its vertical motion per solver;
+- `octagon_figures`: the octagon star (Fig. 6.5-6.8, Table 6.2): path, joint positions,
+  velocities and torques against the Table 6.1 limits, average position and acceleration errors.
+
+**Quantities** (replayed on the recorded true states ``q, q̇, q̈`` through `RobotModel`; task 1 is
+the scenario's first task, ``J ∈ R^{m×n}`` its Jacobian):
+
+- acceleration energy (eq. 6.3) ``E_acc = ½ τ_cᵀ M⁻¹ τ_c`` with ``τ_c = τ - g`` the overlay torque
+  sent to the robot (recorded by the runner);
+- task-space kinetic energy ``E_t = ½ ẋᵀ Λ ẋ``, ``ẋ = J q̇``, ``Λ = (J M⁻¹ Jᵀ)⁻¹``; null-space
+  kinetic energy ``E_n = ½ q̇_nᵀ M q̇_n``, ``q̇_n = q̇ - M⁻¹ Jᵀ Λ J q̇`` (dynamically consistent split,
+  ``E_t + E_n = ½ q̇ᵀ M q̇``);
+- octagon position error: distance of the tool to the star path (the 16 segments centre-vertex);
+  acceleration error ``‖ẍ_cmd - ẍ‖`` with ``ẍ_cmd`` the task's commanded acceleration at the true
+  state and ``ẍ = J q̈ + J̇ q̇`` the true one.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from service.config.robot import RobotConfig
+from service.config.scenario import ScenarioConfig, load_scenario
+from service.errors import ConfigError
+from service.model.robot_model import RobotModel
+from service.model.snapshot import FloatArray
+from service.scenario.recording import Recording
+from service.scenario.study import StudyEntry, StudyResult
+from service.tasks.factory import build_task
+
+PUSH_THRESHOLD = 1e-3
+"""A sample counts as pushed when some true external joint torque exceeds this [Nm]."""
+
+
+@dataclass
+class Ch6Series:
+    """Per-row quantities of one run (arrays of length T unless noted).
+
+    Attributes:
+        t: Controller time [s].
+        x: Tool position (T, 3) [m].
+        error: Norm of task 1's error [task units].
+        e_acc: Acceleration energy ``½ τ_cᵀ M⁻¹ τ_c`` (eq. 6.3).
+        e_task: Task-space kinetic energy [J].
+        e_null: Null-space kinetic energy [J].
+        ddx_cmd: Task 1's commanded acceleration (T, m).
+        ddx: Task 1's true acceleration (T, m).
+        q: True joint positions (T, n) [rad].
+        dq: True joint velocities (T, n) [rad/s].
+        tau: Total motor torque (T, n) [Nm].
+        pushed: True where an external wrench acts.
+    """
+
+    t: FloatArray
+    x: FloatArray
+    error: FloatArray
+    e_acc: FloatArray
+    e_task: FloatArray
+    e_null: FloatArray
+    ddx_cmd: FloatArray
+    ddx: FloatArray
+    q: FloatArray
+    dq: FloatArray
+    tau: FloatArray
+    pushed: FloatArray
+
+
+def replay(rec: Recording, scenario: ScenarioConfig, robot: RobotConfig) -> Ch6Series:
+    """Replay the scenario's first task on the recorded true states (see the module docstring)."""
+    model = RobotModel(robot)
+    task = build_task(scenario.controller.tasks[0], model)
+    t, q, dq, ddq = rec["t"], rec["truth/q"], rec["truth/dq"], rec["truth/ddq"]
+    n = len(t)
+    m = task.dim
+    x = np.zeros((n, 3))
+    err = np.zeros(n)
+    e_task = np.zeros(n)
+    e_null = np.zeros(n)
+    ddx_cmd = np.zeros((n, m))
+    ddx = np.zeros((n, m))
+    for k in range(n):
+        snap = model.update(q[k], dq[k], float(t[k]))
+        if k == 0:
+            task.reset(snap, float(t[k]))
+        terms = task.compute(snap, float(t[k]))
+        x[k] = snap.frame("tcp").p
+        err[k] = float(np.linalg.norm(terms.error))
+        J = terms.J
+        MiJT = snap.M_inv @ J.T
+        lam = np.linalg.pinv(J @ MiJT, rcond=1e-10)
+        v = J @ dq[k]
+        e_task[k] = 0.5 * float(v @ lam @ v)
+        dqn = dq[k] - MiJT @ (lam @ v)
+        e_null[k] = 0.5 * float(dqn @ snap.M @ dqn)
+        ddx_cmd[k] = terms.ddx
+        ddx[k] = J @ ddq[k] + terms.dJdq
+    pushed = np.abs(rec["truth/tau_ext"]).max(axis=1) > PUSH_THRESHOLD
+    return Ch6Series(t=t, x=x, error=err, e_acc=rec["acceleration_energy"], e_task=e_task, e_null=e_null,
+                     ddx_cmd=ddx_cmd, ddx=ddx, q=q, dq=dq, tau=rec["truth/tau_motor"],
+                     pushed=pushed.astype(float))
+
+
+def _entry_scenario(study: StudyResult, entry: StudyEntry) -> tuple[ScenarioConfig, RobotConfig]:
+    run = next(r for r in study.config.runs if r.label == entry.label)
+    overrides = dict(run.overrides)
+    overrides["seed"] = entry.seed
+    return load_scenario(run.scenario, overrides)
+
+
+def _series(study: StudyResult) -> dict[str, tuple[Ch6Series, StudyEntry, ScenarioConfig]]:
+    out = {}
+    for e in study.entries:
+        sc, robot = _entry_scenario(study, e)
+        out[e.label] = (replay(e.recording(), sc, robot), e, sc)
+    if not out:
+        raise ConfigError("ch6: the study has no runs")
+    return out
+
+
+def _write_summary(out_dir: Path, name: str, data: dict[str, Any]) -> Path:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"ch6_summary_{name}.json"
+    path.write_text(json.dumps(data, indent=2, default=float))
+    return path
+
+
+def _shade(ax: Any, s: Ch6Series) -> None:
+    on = s.pushed > 0
+    if on.any():
+        ax.axvspan(float(s.t[on][0]), float(s.t[on][-1]), color="g", alpha=0.12)
+
+
+def _pair_figure(series: dict[str, tuple[Ch6Series, StudyEntry, ScenarioConfig]], path: Path, title: str,
+                 left: tuple[str, str], right: tuple[str, str]) -> Path:
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    for ax, (attr, label) in zip(axes, (left, right), strict=True):
+        for name, (s, _, _) in series.items():
+            ax.plot(s.t, getattr(s, attr), lw=1.0, label=name)
+            _shade(ax, s)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(label)
+        if attr in ("e_null", "e_acc"):
+            ax.set_yscale("symlog", linthresh=1e-6)
+        ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def energy_numbers(s: Ch6Series) -> dict[str, float]:
+    """Mean acceleration energy, peaks and final values of the kinetic energies of one run."""
+    return {
+        "acceleration_energy_mean": float(s.e_acc.mean()),
+        "task_kinetic_max_j": float(s.e_task.max()),
+        "null_kinetic_max_j": float(s.e_null.max()),
+        "null_kinetic_final_j": float(s.e_null[-1]),
+        "error_final": float(s.error[-1]),
+    }
+
+
+def rotation_figures(study: StudyResult, out_dir: Path) -> list[Path]:
+    """Fig. 6.1 (task error, acceleration energy) and Fig. 6.2 (task and null-space kinetic energy)."""
+    series = _series(study)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = [
+        _pair_figure(series, out_dir / "fig_6_1.png", "Fig. 6.1: 2-D rotation task",
+                     ("error", "orientation error [rad]"), ("e_acc", "acceleration energy ½τᵀM⁻¹τ")),
+        _pair_figure(series, out_dir / "fig_6_2.png", "Fig. 6.2: kinetic energy",
+                     ("e_task", "task-space kinetic energy [J]"),
+                     ("e_null", "null-space kinetic energy [J]")),
+    ]
+    summary: dict[str, Any] = {k: energy_numbers(v[0]) for k, v in series.items()}
+    if "osc" in summary:
+        ref = summary["osc"]["acceleration_energy_mean"]
+        summary["acceleration_energy_ratio_to_osc"] = {
+            k: v["acceleration_energy_mean"] / ref for k, v in summary.items() if isinstance(v, dict)
+            and "acceleration_energy_mean" in v
+        }
+    paths.append(_write_summary(out_dir, "rotation", summary))
+    return paths
+
+
+def _motion_figure(series: dict[str, tuple[Ch6Series, StudyEntry, ScenarioConfig]], path: Path,
+                   title: str) -> Path:
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
+    for k, lab in enumerate("xyz"):
+        for name, (s, _, _) in series.items():
+            axes[k].plot(s.t, (s.x[:, k] - s.x[0, k]) * 1e3, lw=1.0, label=name)
+            _shade(axes[k], s)
+        axes[k].set_xlabel("t [s]")
+        axes[k].set_ylabel(f"Δ{lab} tool [mm]")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def drill_figures(study: StudyResult, out_dir: Path) -> list[Path]:
+    """Fig. 6.3 (acceleration and kinetic energy) and Fig. 6.4 (tool motion, task error)."""
+    series = _series(study)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = [
+        _pair_figure(series, out_dir / "fig_6_3.png", "Fig. 6.3: drill teaching, 10 N along +x",
+                     ("e_acc", "acceleration energy ½τᵀM⁻¹τ"), ("e_null", "null-space kinetic energy [J]")),
+        _motion_figure(series, out_dir / "fig_6_4a.png", "Fig. 6.4(a): tool motion (free coordinates)"),
+        _pair_figure(series, out_dir / "fig_6_4b.png", "Fig. 6.4(b): task error",
+                     ("error", "orientation error [rad]"), ("e_task", "task-space kinetic energy [J]")),
+    ]
+    summary: dict[str, Any] = {}
+    for k, (s, e, _) in series.items():
+        on = s.pushed > 0
+        end = int(np.flatnonzero(on)[-1]) if on.any() else len(s.t) - 1
+        summary[k] = {**energy_numbers(s), "ok": e.report["ok"],
+                      "tool_displacement_at_push_end_m": (s.x[end] - s.x[0]).tolist(),
+                      "kinetic_at_push_end_j": float(s.e_task[end] + s.e_null[end]),
+                      "error_max": float(s.error.max())}
+    paths.append(_write_summary(out_dir, "drill", summary))
+    return paths
+
+
+def vertical_motion(s: Ch6Series, horizon: float) -> float:
+    """Vertical displacement of the tool ``horizon`` [s] after the start [m]."""
+    k = min(int(np.searchsorted(s.t, s.t[0] + horizon)), len(s.t) - 1)
+    return float(s.x[k, 2] - s.x[0, 2])
+
+
+def payload_figures(study: StudyResult, out_dir: Path) -> list[Path]:
+    """Fig. 6.10: acceleration energy and tool motion; summary with the sign of the vertical motion."""
+    series = _series(study)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = [
+        _pair_figure(series, out_dir / "fig_6_10a.png", "Fig. 6.10(a): unmodelled 4.1 kg payload",
+                     ("e_acc", "acceleration energy ½τᵀM⁻¹τ"), ("error", "orientation error [rad]")),
+        _motion_figure(series, out_dir / "fig_6_10b.png", "Fig. 6.10(b): tool motion"),
+    ]
+    summary: dict[str, Any] = {}
+    for k, (s, e, _) in series.items():
+        dz = vertical_motion(s, 0.1)
+        summary[k] = {**energy_numbers(s), "ok": e.report["ok"], "dz_100ms_m": dz,
+                      "dx_100ms_m": float(s.x[min(100, len(s.x) - 1), 0] - s.x[0, 0]),
+                      "dz_final_m": float(s.x[-1, 2] - s.x[0, 2]),
+                      "vertical": "down" if dz < 0 else "up", "error_max": float(s.error.max())}
+    paths.append(_write_summary(out_dir, "payload", summary))
+    return paths
+
+
+def star_path(scenario: ScenarioConfig) -> FloatArray:
+    """Waypoints of the scenario's polygon reference, shape (p, 3) [m]."""
+    ref = getattr(scenario.controller.tasks[0], "reference", None)
+    if ref is None or getattr(ref, "kind", None) != "polygon" or ref.centre is None:
+        raise ConfigError(f"scenario {scenario.name!r}: task 1 needs a polygon reference with a centre")
+    return ref.vertices(np.array(ref.centre, dtype=float))  # type: ignore[no-any-return]
+
+
+def path_distance(x: FloatArray, points: FloatArray) -> FloatArray:
+    """Distance of each row of ``x`` (T, 3) to the polyline through ``points`` (p, 3) [m]."""
+    a, b = points[:-1], points[1:]
+    ab = b - a
+    ll = np.maximum((ab * ab).sum(axis=1), 1e-18)
+    d = np.full(len(x), np.inf)
+    for i in range(len(a)):
+        u = np.clip(((x - a[i]) @ ab[i]) / ll[i], 0.0, 1.0)
+        p = a[i] + u[:, None] * ab[i]
+        np.minimum(d, np.linalg.norm(x - p, axis=1), out=d)
+    return d
+
+
+def octagon_numbers(s: Ch6Series, scenario: ScenarioConfig, robot: RobotConfig, entry: StudyEntry,
+                    limits: dict[str, FloatArray]) -> dict[str, Any]:
+    """Table 6.2 errors, limit maxima and task progress of one octagon run."""
+    pts = star_path(scenario)
+    d = path_distance(s.x, pts)
+    acc_err = np.linalg.norm(s.ddx_cmd - s.ddx, axis=1)
+    q_over = np.maximum(s.q - limits["q_max"], limits["q_min"] - s.q).max(axis=0)
+    v_ratio = (np.abs(s.dq) / limits["v_max"]).max(axis=0)
+    t_ratio = (np.abs(s.tau) / limits["tau_max"]).max(axis=0)
+    reached = np.linalg.norm(s.x[:, None, :] - pts[None], axis=2).min(axis=0) <= 2e-3
+    return {
+        "ok": entry.report["ok"],
+        "position_error_mean_m": float(d.mean()),
+        "acceleration_error_mean_m_s2": float(acc_err.mean()),
+        "position_excess_max_rad": q_over.tolist(),
+        "position_excess_after_start_max_rad": float(
+            (np.maximum(s.q - limits["q_max"], limits["q_min"] - s.q)
+             - np.maximum(s.q[0] - limits["q_max"], limits["q_min"] - s.q[0]).clip(min=0.0)).max()),
+        "velocity_ratio_max": v_ratio.tolist(),
+        "torque_ratio_max": t_ratio.tolist(),
+        "torque_abs_max_nm": np.abs(s.tau).max(axis=0).tolist(),
+        "points_reached": int(reached.sum()),
+        "points": len(pts),
+    }
+
+
+def octagon_figures(study: StudyResult, out_dir: Path) -> list[Path]:
+    """Fig. 6.5/6.7 (tool path per run), Fig. 6.6/6.8 (joints against limits), Table 6.2."""
+    series = _series(study)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths: list[Path] = []
+    summary: dict[str, Any] = {}
+    for k, (s, e, sc) in series.items():
+        robot = load_scenario(next(r for r in study.config.runs if r.label == k).scenario)[1]
+        jl = next(c for c in sc.controller.constraints if c.kind == "joint_limits")
+        tau_max = np.full(len(s.q[0]), 100.0)
+        limits = {"q_min": np.array(jl.position_min), "q_max": np.array(jl.position_max),
+                  "v_max": np.array(jl.velocity_max), "tau_max": tau_max}
+        summary[k] = octagon_numbers(s, sc, robot, e, limits)
+        pts = star_path(sc)
+        fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+        ax[0].plot(pts[:, 1], pts[:, 2], "r--", lw=0.8, label="star")
+        ax[0].plot(s.x[:, 1], s.x[:, 2], "b-", lw=0.8, label="tool")
+        ax[0].set_xlabel("y [m]")
+        ax[0].set_ylabel("z [m]")
+        ax[0].set_aspect("equal")
+        ax[0].legend(fontsize=7)
+        ax[1].plot(s.t, path_distance(s.x, pts) * 1e3, lw=0.8)
+        ax[1].set_xlabel("t [s]")
+        ax[1].set_ylabel("distance to the star [mm]")
+        fig.suptitle(f"Fig. 6.5/6.7 ({k}): tool path", fontsize=10)
+        fig.tight_layout()
+        p = out_dir / f"fig_6_5_7_{k}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+        fig, ax = plt.subplots(2, 2, figsize=(12, 7))
+        ax[0, 0].plot(s.t, np.degrees(s.q), lw=0.7)
+        for lim in (limits["q_min"], limits["q_max"]):
+            for v in np.degrees(lim):
+                ax[0, 0].axhline(v, color="k", lw=0.3, ls=":")
+        ax[0, 0].set_ylabel("q [deg]")
+        ax[0, 1].plot(s.t, np.abs(s.dq) / limits["v_max"], lw=0.7)
+        ax[0, 1].axhline(1.0, color="r", lw=0.8)
+        ax[0, 1].set_ylabel("|q̇| / v_max")
+        ax[1, 0].plot(s.t, s.tau, lw=0.7)
+        ax[1, 0].axhline(100.0, color="r", lw=0.8)
+        ax[1, 0].axhline(-100.0, color="r", lw=0.8)
+        ax[1, 0].set_ylabel("τ [Nm]")
+        ax[1, 1].plot(s.t, np.linalg.norm(s.ddx_cmd - s.ddx, axis=1), lw=0.7)
+        ax[1, 1].set_ylabel("‖ẍ_cmd - ẍ‖ [m/s²]")
+        for a in ax.flat:
+            a.set_xlabel("t [s]")
+        fig.suptitle(f"Fig. 6.6/6.8 ({k}): joints against Table 6.1 limits, acceleration error", fontsize=10)
+        fig.tight_layout()
+        p = out_dir / f"fig_6_6_8_{k}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    summary["table_6_2_thesis"] = {"projector": [0.018, 0.0294], "dcts": [0.016, 0.0248]}
+    paths.append(_write_summary(out_dir, "octagon", summary))
+    return paths

@@ -1,0 +1,158 @@
+"""Thesis ch. 6 solver comparisons on the MuJoCo LBR: short forms by default, full studies marked long."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from service.config.robot import load_robot_config
+from service.config.scenario import load_scenario
+from service.model.robot_model import RobotModel
+from service.scenario.recording import Recording
+from service.scenario.runner import run_scenario
+from service.scenario.study import run_study
+from service.scenario.thesis.ch6 import Ch6Series, energy_numbers, path_distance, replay, star_path
+from service.tasks.quaternion import quat_from_matrix
+
+ROOT = Path(__file__).resolve().parents[2]
+SCEN = ROOT / "configs" / "scenarios"
+STUD = ROOT / "configs" / "studies"
+
+OSC: dict[str, Any] = {"kind": "augmented"}
+DCTS: dict[str, Any] = {"kind": "dcts", "external_torque_in_tasks": True}
+QP_MT: dict[str, Any] = {"kind": "qp_strict", "external_torque_in_tasks": True,
+                         "regularization": {"kind": "mt", "torque_offset": "gravity"}}
+QP_MD: dict[str, Any] = {"kind": "qp_strict", "external_torque_in_tasks": True,
+                         "regularization": {"kind": "md", "damping": 10.0}}
+
+
+def _run(name: str, tmp: Path, solver: dict[str, Any], **overrides: Any) -> tuple[dict[str, Any], Ch6Series]:
+    cfg, robot = load_scenario(SCEN / name, {"controller.solver": solver, **overrides})
+    res = run_scenario(cfg, robot, tmp, progress=False, figures=False)
+    return res.report, replay(Recording.load(res.series_path), cfg, robot)
+
+
+def test_rotation_target_is_15_deg_about_world_x() -> None:
+    """The scenario's target quaternion is R_x(15°) R_0 at its start configuration."""
+    cfg, robot = load_scenario(SCEN / "ch6_rotation.yaml")
+    snap = RobotModel(robot).update(np.array(cfg.initial.q), np.zeros(7), 0.0)
+    a = math.radians(15.0)
+    Rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    want = quat_from_matrix(Rx @ snap.frame("tcp").R)
+    got = np.array(cfg.controller.tasks[0].quaternion_wxyz)  # type: ignore[union-attr]
+    assert min(np.abs(want - got).max(), np.abs(want + got).max()) < 1e-7
+
+
+def test_rotation_short(tmp_path: Path) -> None:
+    """Fig. 6.1-6.2 in 0.6 s: QP-MD spends far more acceleration energy than OSC; OSC's null-space
+    kinetic energy stays near zero while QP-MT's and QP-MD's do not."""
+    out = {}
+    for label, solver in (("osc", OSC), ("qp_mt", QP_MT), ("qp_md", QP_MD)):
+        report, s = _run("ch6_rotation.yaml", tmp_path / label, solver, duration=0.6)
+        assert report["ok"]
+        out[label] = energy_numbers(s)
+    print("rotation short:", json.dumps(out))
+    osc, mt, md = out["osc"], out["qp_mt"], out["qp_md"]
+    assert md["acceleration_energy_mean"] > 8.0 * osc["acceleration_energy_mean"]
+    assert mt["acceleration_energy_mean"] > osc["acceleration_energy_mean"]
+    assert osc["null_kinetic_max_j"] < 1e-2 * mt["null_kinetic_max_j"]
+    assert mt["null_kinetic_max_j"] < md["null_kinetic_max_j"]
+    # All three realise the task alike (Fig. 6.1(a) / 6.2(a)).
+    assert mt["task_kinetic_max_j"] == pytest.approx(osc["task_kinetic_max_j"], rel=0.2)
+    assert md["task_kinetic_max_j"] == pytest.approx(osc["task_kinetic_max_j"], rel=0.2)
+
+
+def _rest_vertical_accelerations(q: np.ndarray, model: RobotModel) -> tuple[float, float]:
+    """Tool's vertical acceleration at rest under the weight when the 2-D rotation rows compensate
+    ``J M⁻¹ τ_ext``: dynamically consistent (DCTS, eq. 6.4e) and Euclidean (QP-MD, eq. 2.42)."""
+    s = model.update(q, np.zeros(7), 0.0)
+    f = s.frame("tcp")
+    J, Jp = f.J[[3, 4]], f.J[:3]
+    a0 = s.M_inv @ (Jp.T @ np.array([0.0, 0.0, -40.221]))
+    lam = np.linalg.inv(J @ s.M_inv @ J.T)
+    a_dc = a0 - s.M_inv @ J.T @ lam @ J @ a0
+    a_eu = a0 - np.linalg.pinv(J) @ J @ a0
+    return float((Jp @ a_dc)[2]), float((Jp @ a_eu)[2])
+
+
+def test_payload_rest_reaction_signs() -> None:
+    """At rest the dynamically consistent reaction always falls; the Euclidean one rises in some
+    tool-down postures, among them the scenario's start."""
+    cfg, robot = load_scenario(SCEN / "ch6_payload.yaml")
+    model = RobotModel(robot)
+    dc, eu = _rest_vertical_accelerations(np.array(cfg.initial.q), model)
+    print(f"scenario start: DCTS z̈ = {dc:.2f}, QP-MD z̈ = {eu:.2f} m/s²")
+    assert dc < 0.0 < eu
+    rng = np.random.default_rng(0)
+    lo = np.radians([-30, 20, -30, -110, -30, 30, -30])
+    hi = np.radians([30, 70, 30, -60, 30, 100, 30])
+    up = 0
+    for _ in range(200):
+        dc, eu = _rest_vertical_accelerations(rng.uniform(lo, hi), model)
+        assert dc < 0.0
+        up += eu > 0.0
+    assert up > 0
+
+
+def test_payload_short(tmp_path: Path) -> None:
+    """6.2.2 in 0.1 s: OSC and DCTS fall, QP-MD moves up (Fig. 6.9)."""
+    dz = {}
+    for label, solver in (("osc", OSC), ("dcts", DCTS), ("qp_md", QP_MD)):
+        report, s = _run("ch6_payload.yaml", tmp_path / label, solver, duration=0.1)
+        assert report["ok"]
+        dz[label] = float(s.x[-1, 2] - s.x[0, 2])
+        assert s.error.max() < 0.1
+    print("payload short dz [m]:", dz)
+    assert dz["osc"] < -0.01 and dz["dcts"] < -0.01
+    assert dz["qp_md"] > 0.01
+
+
+def test_octagon_short(tmp_path: Path) -> None:
+    """The first 1.2 s of the star: DCTS keeps torques within ±100 Nm and the Table 6.1 velocities."""
+    report, s = _run("ch6_octagon.yaml", tmp_path, {"kind": "dcts", "torque_max": 100.0}, duration=1.2)
+    assert report["ok"]
+    cfg, _ = load_scenario(SCEN / "ch6_octagon.yaml")
+    jl = cfg.controller.constraints[0]
+    v_max = np.array(jl.velocity_max)  # type: ignore[union-attr]
+    assert np.abs(s.tau).max() <= 100.0 + 1e-6
+    assert (np.abs(s.dq) / v_max).max() <= 1.0 + 1e-3
+    d = path_distance(s.x, star_path(cfg))
+    assert d[len(d) // 4:].mean() < 0.02
+
+
+def test_path_distance_against_points() -> None:
+    """Distance to a polyline: on a vertex 0, beside a segment its perpendicular offset."""
+    pts = np.array([[0.0, 0, 0], [1.0, 0, 0], [1.0, 1.0, 0]])
+    x = np.array([[0.5, 0.2, 0.0], [1.0, 1.0, 0.0], [2.0, 0.5, 0.0], [-1.0, 0.0, 0.0]])
+    assert np.allclose(path_distance(x, pts), [0.2, 0.0, 1.0, 1.0])
+
+
+def test_robot_config_loads() -> None:
+    """The scenarios' robot loads (shared sanity check of the paths used here)."""
+    assert load_robot_config(ROOT / "configs" / "robots" / "iiwa14" / "robot.yaml").name == "iiwa14"
+
+
+@pytest.mark.long
+@pytest.mark.parametrize("name", ["rotation", "drill", "payload", "octagon"])
+def test_full_studies(tmp_path: Path, name: str) -> None:
+    """The full ch. 6 studies: figures and summaries, with the orderings above on the full runs."""
+    run_study(STUD / f"ch6_{name}.yaml", tmp_path)
+    summ = json.loads((tmp_path / f"ch6_summary_{name}.json").read_text())
+    print(name, json.dumps(summ, default=float))
+    if name == "rotation":
+        ratio = summ["acceleration_energy_ratio_to_osc"]
+        assert ratio["qp_md"] > 8.0 and ratio["dcts"] == pytest.approx(1.0, rel=1e-3)
+        assert summ["osc"]["null_kinetic_max_j"] < 1e-2 * summ["qp_mt"]["null_kinetic_max_j"]
+    elif name == "payload":
+        assert summ["osc"]["vertical"] == "down" and summ["dcts"]["vertical"] == "down"
+        assert summ["qp_md"]["vertical"] == "up"
+    elif name == "octagon":
+        dc = summ["dcts"]
+        assert max(dc["torque_ratio_max"]) <= 1.0 + 1e-6
+        assert max(dc["velocity_ratio_max"]) <= 1.0 + 1e-3
+        assert dc["position_excess_after_start_max_rad"] <= 1e-3
