@@ -11,6 +11,11 @@ evaluated at each physics step from that step's ``qacc``, ``qfrc_bias`` and forc
 the applied wrenches ``Jᵀ F`` and any joint-limit (end-stop) reaction. The estimate reported is
 ``τ_ext,raw`` through a first-order low-pass filter of cut-off ``f_c``:
 ``y += α (x - y)`` with ``α = 1 - exp(-2π f_c h)`` per physics step ``h``.
+
+The robot evaluates ``M`` and ``b`` with its *own* model, which knows its links but not an
+unmodelled payload. When the simulation carries such a payload, ``M`` and ``b`` come from an
+internal copy of the model without it (same links, same mismatch), so the payload's weight and
+inertia forces appear in the estimate, as they would on a real LBR.
 """
 
 from __future__ import annotations
@@ -31,10 +36,19 @@ class ExternalTorqueEstimator:
         n: Number of joints.
         cutoff_hz: Filter cut-off [Hz]; 0 disables the filter.
         h: Update period [s] (the physics step).
+        internal: The robot's own model and a data buffer for it, when it differs from the
+            simulated one (an unmodelled payload); None: the simulated model is the robot's.
     """
 
-    def __init__(self, n: int, cutoff_hz: float, h: float) -> None:
+    def __init__(
+        self,
+        n: int,
+        cutoff_hz: float,
+        h: float,
+        internal: tuple[mujoco.MjModel, mujoco.MjData] | None = None,
+    ) -> None:
         self.n = n
+        self._internal = internal
         self.alpha = 1.0 if cutoff_hz <= 0 else 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * h)
         self.raw = np.zeros(n)
         self.value = np.zeros(n)
@@ -58,8 +72,18 @@ class ExternalTorqueEstimator:
             data: Data after ``mj_step2`` / ``mj_forward`` (``qM``, ``qacc``, ``qfrc_bias``).
             tau_sensor: Link-side joint torque ``τ_s`` [Nm], shape (n,).
         """
-        mujoco.mj_mulM(model, data, self._tmp, data.qacc)
-        np.add(self._tmp, data.qfrc_bias, out=self.raw)
+        if self._internal is None:
+            mujoco.mj_mulM(model, data, self._tmp, data.qacc)
+            np.add(self._tmp, data.qfrc_bias, out=self.raw)
+        else:
+            mi, di = self._internal
+            np.copyto(di.qpos, data.qpos)
+            np.copyto(di.qvel, data.qvel)
+            np.copyto(di.qacc, data.qacc)
+            mujoco.mj_kinematics(mi, di)
+            mujoco.mj_comPos(mi, di)
+            mujoco.mj_comVel(mi, di)
+            mujoco.mj_rne(mi, di, 1, self.raw)  # M q̈ + b of the robot's own model
         np.subtract(self.raw, tau_sensor, out=self.raw)
         return self.raw
 

@@ -148,7 +148,12 @@ class MujocoFriRobot:
         self._has_friction = bool(np.any(joint_vector(sim.friction, n, "friction") > 0))
         self._qadr = self._sm.qpos_adr
         self._wrenches = ScriptedWrenches(self._sm, sim.wrenches)
-        self._estimator = ExternalTorqueEstimator(n, sim.ext_torque_filter_hz, self._h)
+        internal = None
+        if sim.payload is not None:
+            # The robot's own model: the same links without the payload it does not know.
+            own = build_model(robot_cfg, sim.model_copy(update={"payload": None})).model
+            internal = (own, mujoco.MjData(own))
+        self._estimator = ExternalTorqueEstimator(n, sim.ext_torque_filter_hz, self._h, internal)
         self._pos_sensor = NoisySensor(n, sim.noise.position_std, sim.noise.position_quantum)
         self._tau_sensor = NoisySensor(n, sim.noise.torque_std, sim.noise.torque_quantum)
         self._late_after = sim.quality.late_fraction * self.dt

@@ -137,3 +137,36 @@ def test_sensor_noise_and_quantisation(robot_cfg: RobotConfig) -> None:
     third = commanding_robot(robot_cfg, sim, Q_TEST[0], seed=5)
     np.testing.assert_array_equal(again.monitoring().measured_position, third.monitoring().measured_position)
     assert not np.array_equal(again.monitoring().measured_position, other.monitoring().measured_position)
+
+
+def test_unmodelled_payload_appears_in_the_external_torque_estimate(robot_cfg: RobotConfig) -> None:
+    """The robot's own model does not know the payload: held at rest, the estimate is its weight."""
+    mass, com = 2.0, np.array([0.02, 0.0, 0.08])
+    sim = SimConfig(payload={"mass": mass, "com": com.tolist(), "inertia": [0.004, 0.005, 0.003]})
+    q0 = Q_TEST[0]
+    robot = MujocoFriRobot(robot_cfg, sim)
+    robot.reset(q0)
+    for _ in range(1500):  # the robot's stiff position hold settles with the payload
+        robot.step()
+    q = robot.truth().q
+    assert np.max(np.abs(robot.truth().dq)) < 1e-4
+    # Independent: the weight at the payload's centre of mass through the point Jacobian.
+    rm = RobotModel(robot_cfg)
+    model, data = rm.model, rm.model.createData()
+    fid = model.getFrameId("flange")
+    pin.framesForwardKinematics(model, data, q)
+    J = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    R = data.oMf[fid].rotation
+    r = R @ com
+    J_point = J[:3] - np.cross(r, J[3:].T).T  # v_point = v_o + ω × r = J_lin q̇ - [r]× J_ang q̇
+    expected = J_point.T @ np.array([0.0, 0.0, -9.81 * mass])
+    estimate = robot.monitoring().external_torque
+    err = rel_err(estimate, expected)
+    print(f"payload estimate rel. error: {err:.2e}, |τ| = {np.linalg.norm(expected):.2f} Nm")
+    assert rel_err(estimate, expected) < 0.02
+    # without the payload the same hold reads no external torque
+    plain = MujocoFriRobot(robot_cfg, SimConfig())
+    plain.reset(q0)
+    for _ in range(200):
+        plain.step()
+    assert np.linalg.norm(plain.monitoring().external_torque) < 1e-6
