@@ -94,12 +94,14 @@ def build_real(model: RobotModel, case: str) -> tuple[list[Any], list[Any]]:
     if case == "slide":
         ref: dict[str, Any] = {"kind": "goal", "position": GOAL, "max_speed": 0.25}
         joints: dict[str, Any] = {"acceleration_max": [15.0] * 7}
-        floor, side, stiffness = FLOOR, SIDE, 100.0
+        floor, side, stiffness, wall_acc = FLOOR, SIDE, 100.0, 5.0
     else:
         p0 = _tcp0(model)
         ref = {"kind": "circle", "radius": 0.12, "plane": "xz", "angular_speed": 1.0, "ramp_time": 0.3}
         joints = {}
-        floor, side, stiffness = float(p0[2]) - 0.08, float(p0[1]) + 0.04, 400.0
+        # Walls brake with at most 2 m/s², which the joints' 300°/s² can deliver here (a wall
+        # asking for more than the arm can do meets the joint boxes in a genuine conflict).
+        floor, side, stiffness, wall_acc = float(p0[2]) - 0.08, float(p0[1]) + 0.04, 400.0, 2.0
     tasks_cfg = TypeAdapter(list[TaskConfig]).validate_python([
         {"kind": "cartesian_position", "name": "tcp", "frame": "tcp", "stiffness": stiffness,
          "reference": ref},
@@ -108,9 +110,9 @@ def build_real(model: RobotModel, case: str) -> tuple[list[Any], list[Any]]:
     cons_cfg = TypeAdapter(list[ConstraintConfig]).validate_python([
         {"kind": "joint_limits", "position_margin": {"deg": 5}, **joints},
         {"kind": "cartesian_wall", "name": "floor", "frame": "tcp", "axis": "z", "min": floor,
-         "acceleration_max": 5.0, "velocity_max": 1.0},
+         "acceleration_max": wall_acc, "velocity_max": 1.0},
         {"kind": "cartesian_wall", "name": "side", "frame": "tcp", "axis": "y", "max": side,
-         "acceleration_max": 5.0, "velocity_max": 1.0},
+         "acceleration_max": wall_acc, "velocity_max": 1.0},
     ])
     return [build_task(c, model) for c in tasks_cfg], [build_constraint(c, model) for c in cons_cfg]
 
@@ -255,7 +257,12 @@ def count_numpy_calls(fn: Callable[[], Any]) -> Counter[str]:
     """numpy calls made by the solver and constraint modules during ``fn()`` (in-place operators
     such as ``+=`` and array methods such as ``.any()`` are not counted)."""
     counts: Counter[str] = Counter()
-    mods = [importlib.import_module(n) for n in MODULES]
+    mods = []
+    for name in MODULES:
+        try:
+            mods.append(importlib.import_module(name))
+        except ImportError:  # an older tree without that module
+            continue
     saved = [getattr(m, "np") for m in mods]  # noqa: B009
     try:
         for m in mods:
@@ -332,7 +339,7 @@ def main() -> None:
         t_tasks = np.empty(N)
         t_stack = np.empty(N)
         t_each = {c.name: np.empty(N) for c in cons}
-        stack = sjs.stack
+        stack = getattr(sjs, "stack", None)  # None: an older tree (each constraint computes alone)
         for i in range(N):
             upd(i)
             snap = snaps[0]
@@ -340,7 +347,11 @@ def main() -> None:
             for t in tasks:
                 t.compute(snap, i * DT)
             t1 = clock()
-            stack.compute(snap, DT)
+            if stack is not None:
+                stack.compute(snap, DT)
+            else:
+                for c in cons:
+                    c.compute(snap, DT)
             t2 = clock()
             t_tasks[i], t_stack[i] = (t1 - t0) * 1e-3, (t2 - t1) * 1e-3
             for c in cons:
@@ -374,8 +385,9 @@ def main() -> None:
             q, dq, ext = states[idx[0]]
             snap = model.update(q, dq, idx[0] * DT)
 
-            def one(snap: Any = snap, ext: np.ndarray = ext, solver: ProjectorSolver = solver) -> None:
-                solver.solve(snap, 0.0, DT, ext)
+            def one(snap: Any = snap, ext: np.ndarray = ext, solver: ProjectorSolver = solver,
+                    t: float = float(idx[0] * DT)) -> None:
+                solver.solve(snap, t, DT, ext)
 
             calls = count_numpy_calls(one)
             top = ", ".join(f"{n} {c}" for c, n in calls.most_common(4))

@@ -69,7 +69,7 @@ class ShapedConstraint(Constraint):
     def _finish(self) -> None:
         """After the shaping: the subclass's adjustment, then ``±inf`` for the flagged rows."""
         self._after_shaping()
-        if self.flags_rows and self._inactive.any():
+        if self.flags_rows and np.count_nonzero(self._inactive):
             np.copyto(self._lo, -math.inf, where=self._inactive)
             np.copyto(self._hi, math.inf, where=self._inactive)
 

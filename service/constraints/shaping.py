@@ -238,6 +238,7 @@ class ShapingWork:
         shape = (2, m)
         self.cc, self.vv, self.box = np.zeros(shape), np.zeros(shape), np.zeros(shape)
         self.d, self.u, self.e, self.y = (np.zeros(shape) for _ in range(4))
+        self._d_flat = self.d.reshape(-1)
         self.mask = np.zeros(shape, dtype=bool)
         self.conflict = np.zeros(m, dtype=bool)
         self.mid = np.zeros(m)
@@ -311,7 +312,7 @@ class ShapingWork:
         np.minimum(out, self.vlim, out=out)
         out -= vv
         out *= 1.0 / dt
-        if float(d.min()) < 0.0:
+        if self._d_flat[d.argmin()] < 0.0:
             self._past(dt)
         # Acceleration range (eq. 4.11-4.12), activation, sides without any limit.
         np.minimum(out, self.top, out=out)
@@ -325,7 +326,7 @@ class ShapingWork:
         # Feasibility: a conflict (both sides violated at once) is split in the middle.
         hi, lo = out[0], out[1]
         np.less(hi, lo, out=self.conflict)
-        if self.conflict.any():
+        if np.count_nonzero(self.conflict):
             mid = self.mid
             np.add(lo, hi, out=mid, where=self.conflict)  # conflicting rows have finite bounds
             np.multiply(mid, 0.5, out=mid, where=self.conflict)

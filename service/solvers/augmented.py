@@ -90,6 +90,7 @@ class AugmentedProjectorSolver(ProjectorSolver):
         self._Ct = np.zeros((mm, k1))  # row k: J₁ M⁻¹ u_kᵀ (u_k the M⁻¹-orthonormal saturated rows)
         self._kk = k1  # task rows in the closed form (kept directions of task 1)
         self._fast = False  # the closed form holds for the current solution
+        self._fast_ok = False  # the stack allows the closed form this cycle
         self._fast_top = False
         self._fast_snap: ModelSnapshot | None = None
         self._all_rows = False  # task 1's rows of B hold J₁ (all rows) this cycle
@@ -119,6 +120,7 @@ class AugmentedProjectorSolver(ProjectorSolver):
         return v
 
     def _hierarchy(self, snap: ModelSnapshot, top: bool) -> None:
+        self._all_rows = False  # the levels' rows of _rows now hold Ĵ, not the closed form's
         Mi = snap.M_inv
         a, vn = self._acc, self._vn
         np.copyto(a, self._a0 if top else self._a_nu)
@@ -179,18 +181,19 @@ class AugmentedProjectorSolver(ProjectorSolver):
         ``Ĵ₁ M⁻¹ Ĵ₁ᵀ = J₁ M⁻¹ J₁ᵀ - Σ_k c_k c_kᵀ``, ``c_k = J₁ M⁻¹ u_kᵀ`` (`_fast_update`); no
         hierarchy pass is needed.
         """
-        self._fast = False
+        self._fast = self._fast_ok = False
         self._all_rows = False
         levels = self.levels
         if not self._closed_form or len(levels) != 2 or levels[0].iwis:
             return False
         if not self._joint_shortcut_ok(levels[1], snap, True):
             return False
+        self._fast_ok = True  # the structure allows the closed form this cycle
         lv = levels[0]
         J1 = lv.terms.J
         np.dot(J1, snap.M_inv, out=lv.JhMi)
         np.dot(J1, lv.JhMi.T, out=self._Li1)
-        lv.inv.inverse(self._Li1, lv.L, 0)
+        lv.inv.classify(self._Li1, 0)
         if not lv.inv.clean:
             return False
         self._fast = True
@@ -200,25 +203,29 @@ class AugmentedProjectorSolver(ProjectorSolver):
         self._least_distance(0)
         return True
 
-    def _fast_update(self, snap: ModelSnapshot, m: int, rebuilt: bool) -> bool:
-        if not self._fast:
+    def _fast_update(self, snap: ModelSnapshot, m: int, how: str) -> bool:
+        if not self._fast_ok:
             return False
         sjs = self.sjs
         if sjs is None:  # pragma: no cover - only the SJS loop calls this
             return False
+        if how == "retarget" and self._fast:  # same span: task 1's rows are unchanged
+            self._least_distance(m)
+            return True
         lv = self.levels[0]
         J1 = lv.terms.J
         Ct = self._Ct[:m]
-        if rebuilt:
-            np.dot(sjs._W[:m], J1.T, out=Ct)
-        else:
+        if how == "append" and self._fast:
             np.dot(J1, sjs._W[m - 1], out=Ct[m - 1])
+        else:
+            np.dot(sjs._W[:m], J1.T, out=Ct)
         np.dot(Ct.T, Ct, out=self._CC)
         np.subtract(self._Li1, self._CC, out=self._LiS)
-        lv.inv.inverse(self._LiS, lv.L, 1)
+        lv.inv.classify(self._LiS, 1)
         if not lv.inv.clean:
             self._fast = False
             return False
+        self._fast = True
         self._fast_top = True
         self._task_rows(lv)
         self._least_distance(m)

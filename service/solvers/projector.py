@@ -145,6 +145,7 @@ class ProjectorSolver(Solver):
             self.levels.append(_Level(t, s, self._Jh[s:e], self._JhMi[s:e], self._f[s:e], sing))
             s = e
         self._eye = np.eye(n)
+        self._eye_bytes = self._eye.tobytes()
         # State handed from the saturation level to the hierarchy (Fig. 4.1): torque, projector
         # and acceleration that the saturation task produces.
         self._tau0 = np.zeros(n)
@@ -242,8 +243,11 @@ class ProjectorSolver(Solver):
         """
         return False
 
-    def _fast_update(self, snap: ModelSnapshot, m: int, rebuilt: bool) -> bool:
-        """Closed form after the m-th saturated row (or a rebuilt saturation set), if possible.
+    def _fast_update(self, snap: ModelSnapshot, m: int, how: str) -> bool:
+        """Closed form after the saturation level changed, if possible.
+
+        ``how``: ``append`` (a row was added to the basis), ``retarget`` (the same basis, other
+        rows and targets) or ``rebuild`` (a new basis).
 
         Returns:
             True when ``_acc`` was updated; False: the caller builds the saturation level's
@@ -271,7 +275,7 @@ class ProjectorSolver(Solver):
             self.config.joint_shortcut
             and lv.joint
             and lv.inv.sigma_max * float(snap.M.trace()) <= 1.0
-            and np.equal(lv.terms.J, self._eye, out=lv.eq).all()
+            and lv.terms.J.tobytes() == self._eye_bytes  # J = I exactly (bitwise)
         )
 
     def _task_force(self, lv: _Level, a: FloatArray, slot: int = 0) -> FloatArray:

@@ -97,6 +97,46 @@ class SmoothInverse:
         ``None`` after the fast path. The kept directions are the last `kept` columns."""
         self._hint = [True, True]  # per call slot: was the last matrix of that slot regular?
 
+    def classify(self, A: FloatArray, slot: int = 0) -> None:
+        """Set `regular`, `clean`, `kept`, `vectors` and `min_eig` for ``A`` without inverting it.
+
+        The same classification as `inverse` (for a closed form that needs only which
+        directions are inverted exactly). Fast path for ``m <= 3``: ``A - σ_max I`` positive
+        definite (leading minors, float arithmetic) means every eigenvalue is above ``σ_max``
+        (`min_eig` is then set to that lower bound); otherwise the eigen-decomposition decides.
+
+        Args:
+            A: Symmetric positive semi-definite matrix, shape (m, m) with m <= k.
+            slot: Call site, as for `inverse`.
+        """
+        smin, smax = self.sigma_min, self.sigma_max
+        m = A.shape[0]
+        if self._hint[slot] and m <= 3:
+            d = A.tolist()
+            a = d[0][0] - smax
+            ok = a > 0.0
+            if ok and m >= 2:
+                e = d[1][1] - smax
+                b = d[0][1]
+                m2 = a * e - b * b
+                ok = m2 > 0.0
+                if ok and m == 3:
+                    c, f, i = d[0][2], d[1][2], d[2][2] - smax
+                    ok = a * (e * i - f * f) - b * (b * i - f * c) + c * (b * f - e * c) > 0.0
+            if ok:
+                self.regular = self.clean = True
+                self.kept = m
+                self.vectors = None
+                self.min_eig = smax
+                return
+        sig, U = _lapack.eigh(A)
+        values = sig.tolist()
+        self.min_eig = values[0]
+        self.regular = self._hint[slot] = values[0] >= smax
+        kept = sum(1 for v in values if v >= smax)
+        self.clean = all(v >= smax or v <= smin for v in values)
+        self.kept, self.vectors = kept, U
+
     def inverse(self, A: FloatArray, out: FloatArray, slot: int = 0) -> FloatArray:
         """Write the regularised inverse ``U H(Σ) Σ⁻¹ Uᵀ`` of ``A`` into ``out``.
 

@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from functools import partial
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -132,8 +133,7 @@ class SaturationLoop:
         self.hi = self.stack.hi
         self.ddc = np.zeros(m)
         """Predicted constraint accelerations of the final solution [units/s²]."""
-        self._vh = np.zeros(m)
-        self._vl = np.zeros(m)
+        self._v = np.zeros((2, m))  # violations: row 0 of c̈_max, row 1 of c̈_min
         self._y = np.zeros(m)  # J_c q̈ of the current solution (without τ_ext)
         self._ddc0 = np.zeros(m)  # J_c M⁻¹ τ_ext + J̇_c q̇
         # Bounds on J_c q̈: [c̈_min, c̈_max] - ddc0; ∓inf for rows saturated or skipped.
@@ -157,18 +157,27 @@ class SaturationLoop:
         """Saturated accelerations ``c̈_sat`` of the saturated rows (same layout as ``JS``)."""
         # M⁻¹-orthonormal basis of the saturated rows, forward order: U[k] = u_k,
         # W[k] = M⁻¹ u_kᵀ, F[k] = f_k.
-        self._U = np.zeros((mm, n))
-        self._W = np.zeros((mm, n))
+        self._UW = np.zeros((mm, 2, n))  # [u_k; M⁻¹ u_kᵀ] per row: one product for both parts
+        self._UW2 = self._UW.reshape(mm, 2 * n)
+        self._U = self._UW[:, 0]
+        self._W = self._UW[:, 1]
         self._F = np.zeros(mm)
         self._b = np.zeros(mm)
         self._w = np.zeros(n)
-        self._jp = np.zeros(n)
-        self._wp = np.zeros(n)
+        self._jpwp = np.zeros(2 * n)  # [j_⊥, M⁻¹ j_⊥ᵀ] of a new row
+        self._jp = self._jpwp[:n]
+        self._wp = self._jpwp[n:]
+        self._bUW = np.zeros(2 * n)
+        # J_sat (saturation order) = R U: row k of R holds the coefficients of saturated row k
+        # on the basis (lower triangular after Gram-Schmidt, full after a re-targeting).
+        self._R = np.zeros((mm, mm))
+        self._tol = config.tolerance
+        self._ctol = config.conflict_tolerance
         self._NN = np.zeros((n, n))
         self._stop_acc = np.zeros(n)
         self._Mi: FloatArray | None = None
         self._changed = False
-        self._rebuilt = False
+        self._how = "append"  # how the last pass changed the saturation level (see _fast_update)
         self.stopped = False
         """True while the stop strategy is latched."""
 
@@ -231,13 +240,14 @@ class SaturationLoop:
 
     def _predict(self) -> tuple[int, float]:
         """``J_c q̈`` of the current solution; returns the worst free row and its violation."""
-        y = self._y
+        y, v = self._y, self._v
         np.dot(self.Jc, self.solver._acc, out=y)
-        np.subtract(y, self._hi_w, out=self._vh)
-        np.subtract(self._lo_w, y, out=self._vl)
-        np.maximum(self._vh, self._vl, out=self._vh)
-        j = int(self._vh.argmax())
-        return j, float(self._vh[j])
+        np.subtract(y, self._hi_w, out=v[0])
+        np.subtract(self._lo_w, y, out=v[1])
+        k = int(v.argmax())
+        self._upper = k < self.m  # the worst violation is of c̈_max
+        j = k if self._upper else k - self.m
+        return j, float(v[0 if self._upper else 1, j])
 
     def run(self, snap: ModelSnapshot, dt: float) -> None:
         """Run the loop for this cycle; leaves the torque (no g) and acceleration in the solver.
@@ -265,7 +275,7 @@ class SaturationLoop:
         fast = s._fast_begin(snap)
         if not fast:
             s._hierarchy(snap, top=False)
-        tol = self.config.tolerance
+        tol = self._tol
         others = 0  # passes that skipped or exchanged a row (at most one per row and kind)
         while True:
             j, v = self._predict()
@@ -279,7 +289,7 @@ class SaturationLoop:
                 break
             before = len(self.sat_rows)
             self._changed = True
-            self._rebuilt = False
+            self._how = "append"
             why = self._saturate(snap, j)
             if why:
                 self._conflict(snap, j, why)
@@ -289,7 +299,7 @@ class SaturationLoop:
             if m == before:
                 others += 1
             if self._changed:
-                fast = fast and s._fast_update(snap, m, self._rebuilt)
+                fast = s._fast_update(snap, m, self._how)
                 if not fast:
                     self._level(m)
                     s._hierarchy(snap, top=True)
@@ -306,7 +316,7 @@ class SaturationLoop:
         Mi = snap.M_inv
         row = self.Jc[j]
         hi_j, lo_j = float(self.hi[j]), float(self.lo[j])
-        t = hi_j if float(self._y[j]) > float(self._hi_w[j]) else lo_j
+        t = hi_j if self._upper else lo_j
         m = len(self.sat_rows)
         i = self._unit[j]
         if i >= 0:  # e_iᵀ: M⁻¹ e_i is a column of M⁻¹ (= row, symmetric), b_k = (M⁻¹ u_kᵀ)_i
@@ -316,29 +326,32 @@ class SaturationLoop:
             w = self._w
             np.dot(Mi, row, out=w)
             alpha = float(np.dot(row, w))
+        jp, wp = self._jp, self._wp
+        b = self._b[:m]
         if m:
             if i >= 0:
-                b = self._W[:m, i]
+                np.copyto(b, self._W[:m, i])
             else:
-                b = self._b[:m]
                 np.dot(self._U[:m], w, out=b)
-            jp, wp = self._jp, self._wp
-            np.dot(b, self._U[:m], out=jp)
-            np.subtract(row, jp, out=jp)
-            np.dot(b, self._W[:m], out=wp)
-            np.subtract(w, wp, out=wp)
+            bUW = self._bUW
+            np.dot(b, self._UW2[:m], out=bUW)  # [Σ b_k u_k, Σ b_k M⁻¹ u_kᵀ]
+            n = self.solver.nv
+            np.subtract(row, bUW[:n], out=jp)
+            np.subtract(w, bUW[n:], out=wp)
             delta = float(np.dot(jp, wp))
             bf = float(np.dot(b, self._F[:m]))
         else:
-            jp, wp, delta, bf = row, w, alpha, 0.0
+            np.copyto(jp, row)
+            np.copyto(wp, w)
+            delta, bf = alpha, 0.0
         if not alpha > 0.0:  # a zero row with a violated box: nothing can move it
             return f"row {self.row_names[j]} has a zero Jacobian"
         # Written so that NaN counts as dependent.
-        if not delta >= self.config.conflict_tolerance * alpha:
+        if not delta >= self._ctol * alpha:
             implied = self._drift(j) + bf
-            tol = self.config.tolerance
+            tol = self._tol
             if not lo_j - tol <= implied <= hi_j + tol:
-                return self._exchange(snap, j, implied)
+                return self._exchange(snap, j, implied, b, delta > _NEGLIGIBLE * alpha)
             if m == self.m_max or not delta > _NEGLIGIBLE * alpha:
                 self._block(j)
                 self.redundant_rows.append(j)
@@ -346,20 +359,24 @@ class SaturationLoop:
                 return ""
         elif m == self.m_max:
             return "more saturated rows than joints"
-        self._append(snap, j, t, jp, wp, delta, bf)
+        self._append(j, t, delta, bf)
         return ""
 
-    def _append(
-        self, snap: ModelSnapshot, j: int, t: float, jp: FloatArray, wp: FloatArray,
-        delta: float, bf: float,
-    ) -> None:
-        """Add row ``j`` saturated at ``t`` (its M⁻¹-orthogonal part ``jp``, ``wp = M⁻¹ jpᵀ``)."""
+    def _append(self, j: int, t: float, delta: float, bf: float) -> None:
+        """Add row ``j`` saturated at ``t``.
+
+        Its M⁻¹-orthogonal part is in ``_jp``, ``_wp``, its coefficients on the basis in ``_b``.
+        """
         s = self.solver
         m = len(self.sat_rows)
         sq = math.sqrt(delta)
+        R = self._R
+        if m:
+            np.copyto(R[m, :m], self._b[:m])
+            R[:m, m] = 0.0
+        R[m, m] = sq
         self._F[m] = (t - self._drift(j) - bf) / sq
-        np.multiply(jp, 1.0 / sq, out=self._U[m])
-        np.multiply(wp, 1.0 / sq, out=self._W[m])
+        np.multiply(self._jpwp, 1.0 / sq, out=self._UW2[m])
         k = self.m_max - 1 - m
         self.JS[k] = self.Jc[j]
         self.dJS[k] = self.dJc[j]
@@ -380,7 +397,9 @@ class SaturationLoop:
         np.dot(U.T, W, out=self._NN)
         np.subtract(s._eye, self._NN, out=s._N0)
 
-    def _exchange(self, snap: ModelSnapshot, j: int, implied: float) -> str:
+    def _exchange(
+        self, snap: ModelSnapshot, j: int, implied: float, b: FloatArray, exact: bool
+    ) -> str:
         """Re-target the saturated rows so that the dependent row ``j`` fits in its box.
 
         With ``j = Σ β_i J_i`` (``J_i`` the saturated rows, held at ``c̈_sat,i``), the row's
@@ -392,6 +411,16 @@ class SaturationLoop:
         ``c̈_j``, takes its place (the same span, so the same ``N_sat``). If the capacity of all
         rows is smaller than the gap, the rows genuinely conflict.
 
+        ``β`` comes from the basis: ``j ≈ bᵀ U`` and ``J_sat = R U`` give ``Rᵀ β = b``.
+
+        Args:
+            snap: The snapshot.
+            j: The row.
+            implied: Its ``c̈`` implied by the saturated rows.
+            b: Its coefficients on the M⁻¹-orthonormal basis of the saturated rows.
+            exact: The row has a part outside their span that is not negligible: the level is
+                then rebuilt row by row (Gram-Schmidt), else only re-targeted (`_retarget`).
+
         Returns:
             An empty string after the exchange, else the reason of the conflict.
         """
@@ -401,80 +430,97 @@ class SaturationLoop:
         m = len(self.sat_rows)
         mm = self.m_max
         rows = list(self.sat_rows)
+        beta = _lapack.solve(self._R[:m, :m].T, b) if m else b  # j = Σ β_i J_i (+ j_⊥)
+        if m and np.isfinite(beta).all():
+            targets = self.target[mm - m : mm][::-1].tolist()  # saturation order
+            bl = beta.tolist()
+            # Capacity of row k in the direction of the gap: the largest sign(g) β_k Δ_k.
+            sign = 1.0 if gap > 0.0 else -1.0
+            caps = []
+            for k, i in enumerate(rows):
+                bk = sign * bl[k]
+                room = float(self.hi[i]) - targets[k] if bk > 0.0 else targets[k] - float(self.lo[i])
+                caps.append((abs(bk) * room, k))
+            caps.sort(reverse=True)
+            need = abs(gap)
+            released = -1
+            for cap, k in caps:
+                if not cap > 0.0:
+                    break
+                if cap >= need:  # part of the way: row k leaves, row j takes its place
+                    targets[k] += sign * need / bl[k]
+                    released = k
+                    need = 0.0
+                    break
+                targets[k] = float(self.hi[rows[k]]) if sign * bl[k] > 0.0 else float(self.lo[rows[k]])
+                need -= cap
+            if need <= self._tol:
+                retarget = self._retarget if not exact else partial(self._rebuild, snap)
+                if released < 0:  # every row moved to its other bound: row j is then consistent
+                    retarget(rows, targets)
+                    self._block(j)
+                    self.redundant_rows.append(j)
+                else:
+                    kept = [k for k in range(m) if k != released]
+                    retarget([rows[k] for k in kept] + [j], [targets[k] for k in kept] + [t])
+                    self._unblock(rows[released])
+                    self.solver.result.diag.active[rows[released]] = 0.0
+                    self._block(j)
+                    self.solver.result.diag.active[j] = 1.0
+                self.exchanges += 1
+                self._how = "rebuild" if exact else "retarget"
+                return ""
         names = ", ".join(self.row_names[i] for i in rows)
-        why = (
+        return (
             f"saturated rows lose rank: row {self.row_names[j]} lies in the span of "
             f"[{names}], which imply c̈ = {implied:.6g} outside [{lo_j:.6g}, {hi_j:.6g}]"
         )
-        if m == 0:
-            return why
-        Mi = snap.M_inv
-        JS = self.Jc[rows]  # saturation order
-        JSMi = JS @ Mi
-        beta = _lapack.solve(JSMi @ JS.T, JSMi @ self.Jc[j])  # j = Σ β_i J_i (+ j_⊥)
-        if not np.isfinite(beta).all():
-            return why
-        targets = [float(self.target[mm - 1 - k]) for k in range(m)]
-        # Capacity of row k in the direction of the gap: the largest sign(g) β_k Δ_k over its box.
-        sign = 1.0 if gap > 0.0 else -1.0
-        caps = []
-        for k, i in enumerate(rows):
-            bk = sign * float(beta[k])
-            room = float(self.hi[i]) - targets[k] if bk > 0.0 else targets[k] - float(self.lo[i])
-            caps.append((abs(bk) * room, k))
-        caps.sort(reverse=True)
-        need = abs(gap)
-        released = -1
-        for cap, k in caps:
-            if not cap > 0.0:
-                break
-            bk = float(beta[k])
-            if cap >= need:  # part of the way: row k leaves, row j takes its place
-                targets[k] += sign * need / bk
-                released = k
-                need = 0.0
-                break
-            targets[k] = float(self.hi[rows[k]]) if sign * bk > 0.0 else float(self.lo[rows[k]])
-            need -= cap
-        if need > self.config.tolerance:
-            return why
-        if released < 0:  # every row moved to its other bound: row j is then consistent
-            self._rebuild(snap, list(zip(rows, targets, strict=True)))
-            self._block(j)
-            self.redundant_rows.append(j)
-        else:
-            order = [(i, targets[k]) for k, i in enumerate(rows) if k != released]
-            order.append((j, t))
-            self._rebuild(snap, order)
-            self._unblock(rows[released])
-        self.exchanges += 1
-        return ""
 
-    def _rebuild(self, snap: ModelSnapshot, order: list[tuple[int, float]]) -> None:
-        """Rebuild the saturation level from scratch for ``(row, c̈_sat)`` pairs, in order."""
-        self._rebuilt = True
-        diag = self.solver.result.diag
-        for i in self.sat_rows:
-            diag.active[i] = 0.0
-        self.sat_rows.clear()
+    def _rebuild(self, snap: ModelSnapshot, rows: list[int], targets: list[float]) -> None:
+        """The saturation level from scratch for the rows and targets (Gram-Schmidt, in order)."""
         Mi = snap.M_inv
-        for i, t in order:
+        self.sat_rows.clear()
+        n = self.solver.nv
+        jp, wp, w = self._jp, self._wp, self._w
+        for i, t in zip(rows, targets, strict=True):
             m = len(self.sat_rows)
             row = self.Jc[i]
-            w = self._w
             np.dot(Mi, row, out=w)
+            b = self._b[:m]
             if m:
-                b = self._b[:m]
                 np.dot(self._U[:m], w, out=b)
-                jp, wp = self._jp, self._wp
-                np.subtract(row, b @ self._U[:m], out=jp)
-                np.subtract(w, b @ self._W[:m], out=wp)
+                np.dot(b, self._UW2[:m], out=self._bUW)
+                np.subtract(row, self._bUW[:n], out=jp)
+                np.subtract(w, self._bUW[n:], out=wp)
                 bf = float(np.dot(b, self._F[:m]))
             else:
-                np.copyto(self._jp, row)
-                np.copyto(self._wp, w)
-                jp, wp, bf = self._jp, self._wp, 0.0
-            self._append(snap, i, t, jp, wp, float(np.dot(jp, wp)), bf)
+                np.copyto(jp, row)
+                np.copyto(wp, w)
+                bf = 0.0
+            self._append(i, t, float(np.dot(jp, wp)), bf)
+
+    def _retarget(self, rows: list[int], targets: list[float]) -> None:
+        """New saturated rows and targets spanning the same space.
+
+        The basis stays; the forces follow from ``P F = c̈_sat - c̈_drift`` with
+        ``P = J_sat M⁻¹ Uᵀ`` (``J_sat = P U``).
+        """
+        s = self.solver
+        m = len(rows)
+        mm = self.m_max
+        idx = np.array(rows)
+        JS = self.Jc[idx]
+        P = JS @ self._W[:m].T
+        t = np.array(targets)
+        drift = self._ddc0[idx] + JS @ s._a_nu
+        self._F[:m] = _lapack.solve(P, t - drift)
+        self._R[:m, :m] = P
+        rev = slice(mm - m, mm)
+        self.JS[rev] = JS[::-1]
+        self.dJS[rev] = self.dJc[idx][::-1]
+        self.target[rev] = t[::-1]
+        s._beta[rev] = (t - self._ddc0[idx])[::-1]
+        self.sat_rows[:] = rows
 
     # ------------------------------------------------------------------ stop
 

@@ -132,3 +132,29 @@ def test_collinear_task_rows_sweep_algorithmic_singularity(
     np.testing.assert_allclose(acc1, 1.0, atol=1e-9)
     assert np.abs(tau_a).max() < 10.0
     assert np.abs(np.diff(tau_a, axis=0)).max() < 5.0
+
+
+def test_classify_agrees_with_inverse() -> None:
+    """`SmoothInverse.classify` reports the same exact/cut/fading split as `inverse`."""
+    from service.solvers.singular import SmoothInverse
+
+    rng = np.random.default_rng(7)
+    cfg = SingularityConfig(sigma_min=0.01, sigma_max=0.04)
+    seen = set()
+    for _ in range(400):
+        k = int(rng.integers(1, 5))
+        Q, _ = np.linalg.qr(rng.normal(size=(k, k)))
+        w = rng.choice([0.0, 0.003, 0.02, 0.05, 0.5], size=k) * rng.uniform(0.8, 1.2, k)
+        A = (Q * w) @ Q.T
+        a, b = SmoothInverse(4, cfg), SmoothInverse(4, cfg)
+        for slot in (0, 1):
+            a.inverse(A, np.zeros((k, k)), slot)
+            b.classify(A, slot)
+            assert (a.regular, a.clean, a.kept) == (b.regular, b.clean, b.kept)
+            assert b.min_eig <= float(np.linalg.eigvalsh(A).min()) + 1e-12
+            if b.vectors is not None:
+                kept = b.vectors[:, k - b.kept :]
+                top = np.sort(np.linalg.eigvalsh(A))[k - b.kept :]
+                np.testing.assert_allclose(kept.T @ A @ kept, np.diag(top), atol=1e-12)
+            seen.add((b.regular, b.clean))
+    assert seen == {(True, True), (False, True), (False, False)}

@@ -390,3 +390,42 @@ def test_joint_closed_form_below_cut_levels_equals_the_eigen_path(
         lv = solvers[0][1].levels[0]
         reduced += used and lv.inv.kept < lv.k
     assert reduced >= 5  # the closed form below a cut level was exercised
+
+
+def test_closed_form_equals_algorithm_1_on_random_stacks(
+    model: RobotModel, rng: np.random.Generator
+) -> None:
+    """The least-distance closed form (with its switches to the hierarchy and back within a
+    cycle, exchanges and re-targeted rows) gives Algorithm 1's torque and active set."""
+    limits = joint_box(model, margin=0.4, a_max=4.0)
+    runs = []
+    for closed in (True, False):
+        task = FrameTask("tcp", "tcp", [0, 1, 2], 7)
+        wall = FrameWall("wall", "tcp", [2, 1], 7, c_min=[-2.0, -2.0], c_max=[2.0, 2.0], a_max=0.8)
+        elbow = FrameWall("elbow", "elbow", [2], 7, c_min=[-2.0], c_max=[2.0], a_max=0.5)
+        cfg = AugmentedConfig(closed_form=closed)
+        solver = AugmentedProjectorSolver(7, [task, JointDamping(7, 8.0)], [limits, wall, elbow], config=cfg)
+        runs.append((task, solver))
+    switches = 0
+    for _ in range(150):
+        q, dq = random_state(model, rng)
+        dq *= rng.uniform(0.5, 3.0)
+        ddx = rng.normal(0.0, 6.0, 3)
+        tau_ext = rng.normal(0.0, 2.0, 7) * np.array([5.0, 5.0, 3.0, 3.0, 0.5, 0.2, 0.2])
+        snap = model.update(q, dq)
+        out = []
+        for task, solver in runs:
+            task.ddx = ddx
+            res = solver.solve(snap, 0.0, DT, tau_ext)
+            assert solver.sjs is not None
+            out.append((res.tau.copy(), res.diag.stopped, res.diag.active.copy(), solver.sjs.exchanges))
+            if res.diag.stopped:
+                solver.release_stop()
+        (t1, s1, a1, e1), (t2, s2, a2, e2) = out
+        assert s1 == s2 and e1 == e2
+        np.testing.assert_array_equal(a1, a2)
+        if not s1:
+            np.testing.assert_allclose(t1, t2, atol=1e-8)
+        sjs0 = runs[0][1].sjs
+        switches += not runs[0][1]._fast and sjs0 is not None and sjs0.m_sat > 0
+    assert switches > 0  # some cycles left the closed form
