@@ -16,36 +16,66 @@ run (so the ratios survive machine noise):
   path, `ConstraintStack.compute`, and each constraint's own ``compute``);
 - ``solver.solve`` on states with 0, 1, 2 and 4 saturated rows (and the solver's own share:
   minus the tasks' and constraints' compute of the same state);
-- the whole cycle (model update + solve) in two closed loops integrated with pinocchio's ABA at
-  1 kHz (the integration is not timed), with the distribution of saturated rows:
-  ``circle``: the tcp draws a circle (r = 0.12 m, 1 rad/s) whose bottom is cut by a floor, a
-  side wall close by, joint limits with their acceleration rows always active, a person pushing
-  now and then (the realistic case); ``slide``: the tcp is pulled through both walls and slides
-  along them with 15 rad/s² joint accelerations (most cycles saturate 2-6 rows: a stress case).
-- numpy calls of one cycle, counted in the solver and constraint modules.
+- the whole cycle (model update + solve) in three closed loops integrated with pinocchio's ABA
+  at 1 kHz (the integration is not timed), with the distribution of saturated rows:
+  ``circle``: the tcp draws a circle (r = 0.12 m, 1 rad/s, K = 400) whose bottom is cut by a
+  floor, a side wall close by, joint limits with their acceleration rows always active (the
+  realistic case); ``circle+push``: the same with a person pushing for 0.3 s every second
+  (random joint torques of 4, 4, 2, 2, 0.3, 0.1, 0.03 Nm); ``slide``: the tcp is pulled through
+  both walls and slides along them with 15 rad/s² joint accelerations (a stress case);
+- numpy calls of one cycle, counted in the solver and constraint modules (in-place operators and
+  array methods not counted): a measure that does not depend on the machine's load.
 
-Where the time went (iiwa 14, this 2-vCPU machine, p50; baseline 0.45 µs; "before" = the
-solvers and constraints as first written):
+The baseline matters: on this 2-vCPU machine, shared with other jobs, the same code measured
+1.5-3 times slower from one minute to the next. Compare ratios, and p50 rather than p99 (the p99
+of a loaded machine is scheduling, milliseconds).
 
-=========================================  ==========  =========
-part                                       before      after
-=========================================  ==========  =========
-model update                               8-13 µs     8-13 µs (not changed here)
-tcp task + joint damping compute           15 µs       15 µs (not changed here)
-joint-limit rows (7) compute               19 µs       ┐
-each wall (1 row) compute                  26-27 µs    ├ stack: see the run
-solver, 0 saturated rows (own share)       25-44 µs    │
-each saturated row (own share)             +40-45 µs   ┘
-=========================================  ==========  =========
+Where the time went, and where it goes now (iiwa 14, augmented + SJS, p50; µs at a quiet
+moment, baseline 0.5 µs; "before" = the solvers and constraints as first written, run with this
+tool on that tree):
 
-Before, each constraint ran the whole shaping (about 35 numpy calls on 2-14 entries, 1 µs each)
-for itself, and the SJS loop concatenated the rows every cycle; a wall computed its row with
-several small numpy calls and cross products on numpy scalars. Now the constraints write their
-rows straight into the stack (`service.constraints.stack`), the shaping runs once for all rows
-(22 calls), and a wall's row is one ``np.dot`` plus float arithmetic. In the SJS loop the
-saturation task is built row by row in an M⁻¹-orthonormal basis (no inverse of
-``J_sat M⁻¹ J_satᵀ``), and the hierarchy below it reuses what does not change with the
-saturated rows. The numbers after the change are those this tool prints (see the issue note).
+===============================================  ===================  ===================
+part                                             before               after
+===============================================  ===================  ===================
+model update (not changed here)                  8 µs                 8 µs
+tcp task + joint damping compute (not here)      15-17 µs             15-17 µs
+constraints: 7 joint rows + 2 walls              73-79 µs (155×)      14-15 µs (31-47×)
+  of which shaping of the boxes                  3 × ~35 numpy calls  22 calls, all rows
+solver, 0 saturated rows (own share)             25-45 µs             ~25 µs
+each saturated row                               +40-50 µs            +19-25 µs
+numpy calls per cycle, 0 / 2 saturated rows      105 / 167            42 / 71
+whole cycle, 0 saturated rows (circle)           165 µs (186×)        54-70 µs (86×)
+whole cycle, circle, p50                         221× (21 % stopped)  110× (none stopped)
+whole cycle, circle+push, p50                    338× (20 % stopped)  155×
+whole cycle, slide, p50                          337×                 170×
+===============================================  ===================  ===================
+
+Before, each constraint ran the whole shaping for itself (about 35 numpy calls on 2-14 entries,
+0.5-1 µs each whatever the size), the SJS loop concatenated the rows every cycle, a wall computed
+its row with several small numpy calls and cross products on numpy scalars, and every saturated
+row cost the inverse of ``J_sat M⁻¹ J_satᵀ`` and a full pass of the hierarchy (its last joint
+task through a 7×7 eigen-decomposition whenever task 1 had lost a direction to a wall). Now:
+
+- the constraints write their rows straight into a `ConstraintStack` (their buffers are views of
+  it) and the shaping runs once for all rows, in a velocity form with 22 numpy calls; a wall's
+  row is one ``np.dot`` plus float arithmetic on ``tolist()`` values;
+- the saturation task is kept in an M⁻¹-orthonormal basis, built one row at a time (no inverse);
+  unit joint rows need no product with M⁻¹;
+- one OSC task above a last joint task is solved as the least-distance problem it is equivalent
+  to (`AugmentedProjectorSolver._fast_begin`): a saturated row changes task 1's projected inverse
+  inertia by a rank-one term and the problem by one row, so no hierarchy pass is needed; the
+  torque is formed once, ``τ = M q̈ + ν + g``;
+- the stops the old loop took on redundant rows (21 % of the circle's cycles) are gone
+  (`service.solvers.sjs`), which costs an exchange pass where the old code stopped.
+
+The per-row cost is now the rank test, the classification of task 1's inertia and a small solve
+(about 22 numpy calls); cycles with 5-7 saturated rows (the tcp pressed on the floor with joint
+accelerations at their limits, or pushes) reach 150-300 µs, so the p99 of the loops with many
+such cycles stays above the 150 µs target (see the printed distribution). Equality with the
+first implementation: ``tests/solvers/test_solver_sjs.py`` (closed form against Algorithm 1 and
+the eigen path), ``tests/constraints/test_shaping.py`` (shaping against the first version);
+over 3000 closed-loop states per case the torques agreed to 3e-10 Nm wherever the old code did
+not stop.
 """
 
 from __future__ import annotations
@@ -178,7 +208,7 @@ def baseline_sample(A: np.ndarray, B: np.ndarray) -> float:
 
 
 def closed_loop(model: RobotModel, solver: ProjectorSolver, tasks: list[Any], cycles: int, seed: int = 0,
-                record: bool = False) -> dict[str, np.ndarray]:
+                record: bool = False, push: bool = True) -> dict[str, np.ndarray]:
     """Run the loop closed through ABA; time model update + solve (and a baseline) per cycle.
 
     With ``record``, ``out["states"][i]`` holds ``(q, q̇, τ_ext)`` of cycle ``i``.
@@ -195,8 +225,8 @@ def closed_loop(model: RobotModel, solver: ProjectorSolver, tasks: list[Any], cy
     sat = np.empty(cycles, dtype=int)
     states = np.empty((cycles, 3, n)) if record else np.empty((0, 3, n))
     for i in range(cycles):
-        if i % 1000 == 0:  # a person pushes for 0.3 s every second
-            tau_ext = rng.normal(0.0, 1.0, n) * PUSH * 2.0
+        if push and i % 1000 == 0:  # a person pushes for 0.3 s every second
+            tau_ext = rng.normal(0.0, 1.0, n) * PUSH
         if i % 1000 == 300:
             tau_ext = np.zeros(n)
         if record:
@@ -298,9 +328,10 @@ def main() -> None:
     print(f"{args.solver} + SJS, {what}; {N} cycles per loop; times in µs")
     rep.line("baseline: np.dot 7x7 @ 7x7 into a buffer", base)
     rep.data["config"] = {"solver": args.solver, "doubles": args.doubles, "cycles": N}
-    for case in ("circle", "slide"):
+    for case in ("circle", "circle+push", "slide"):
         model = RobotModel(load_robot_config(ROOT / "configs/robots/iiwa14/robot.yaml"))
-        tasks, cons = (build_doubles if args.doubles else build_real)(model, case)
+        kind = case.split("+")[0]
+        tasks, cons = (build_doubles if args.doubles else build_real)(model, kind)
         built = build_solver(cfg, model.nv, tasks, cons)
         if not isinstance(built, ProjectorSolver) or built.sjs is None:
             raise SystemExit(f"{args.solver}: not a projector solver with SJS")
@@ -309,7 +340,7 @@ def main() -> None:
         rows = sum(c.dim for c in cons)
         print(f"\n[{case}] tasks {[t.dim for t in tasks]} rows, "
               f"constraints {[c.dim for c in cons]} rows ({rows})")
-        loop = closed_loop(model, solver, tasks, N, record=True)
+        loop = closed_loop(model, solver, tasks, N, record=True, push=case != "circle")
         warm = slice(min(500, N // 10), None)
         sat = loop["sat"][warm]
         dist = Counter(sat.tolist())

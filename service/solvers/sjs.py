@@ -2,7 +2,7 @@
 
 Generalised from joint space to any constraint space (ch. 4.1-4.2). Each cycle:
 
-1. The hierarchy computes its torque and the joint acceleration it produces; the prediction
+1. The hierarchy computes the joint acceleration its torque produces; the prediction
    adds the external torque, ``q̈_e = M⁻¹(τ + τ_ext - g - ν)`` (eq. 3.18).
 2. Every constraint row's predicted ``c̈ = J_c q̈_e + J̇_c q̇`` (eq. 4.3) is compared with its box
    ``[c̈_min, c̈_max]`` (eq. 4.10-4.12, computed by the constraint itself).
@@ -12,7 +12,8 @@ Generalised from joint space to any constraint space (ch. 4.1-4.2). Each cycle:
        f_sat = Λ_sat (c̈_sat - J̇_sat q̇ + J_sat M⁻¹ ν) - f_ext,sat,   f_ext,sat = Λ_sat J_sat M⁻¹ τ_ext
 
    holds the saturated rows exactly at their bounds whatever the external torque, and the
-   hierarchy is recomputed in the null space ``N_sat = I - J_satᵀ Λ_sat J_sat M⁻¹``.
+   hierarchy is recomputed in the null space ``N_sat = I - J_satᵀ Λ_sat J_sat M⁻¹`` (or, for
+   one task above a joint task, its closed form is updated: `AugmentedProjectorSolver`).
 4. Repeat until no row is violated.
 
 The external torque is used only to *hold* saturated rows; the tasks never compensate it
@@ -42,12 +43,19 @@ through ``j_⊥ ≈ 0``). Three cases:
   so ``|f_u| ≤ |c̈_pred - c̈_implied| / √δ ≤ ‖q̈_tasks‖_M``, bounded by the tasks' own
   accelerations (no torque blow-up); otherwise (exactly in the span) it is skipped
   (`SaturationLoop.redundant_rows`). No stop.
-- ``c̈_implied`` outside the box, but exchanging the new row for a saturated row ``i`` it
-  depends on (``j = Σ β_l J_l``, ``β_i ≠ 0``) moves row ``i`` into its own box
-  (``c̈_i = c̈_sat,i + (c̈_sat,j - c̈_implied) / β_i``): the greedy order of step 3 picked a row
-  that did not need to be held at its bound. The rows are exchanged (same span, same
-  ``N_sat``; `SaturationLoop.exchanges`). No stop.
-- Otherwise the rows genuinely conflict: the stop strategy.
+- ``c̈_implied`` outside the box, but other values inside the saturated rows' own boxes bring it
+  to the row's nearest bound (``j = Σ β_l J_l``: moving row ``l`` by ``Δ_l`` moves ``c̈_j`` by
+  ``β_l Δ_l``; rows are moved, largest capacity first, at most to their other bound, and the one
+  moved part of the way leaves the saturated set for ``j``): the greedy order of step 3 held a
+  row at a bound it did not need. The rows are exchanged and re-targeted (same span, same
+  ``N_sat``; `SaturationLoop.exchanges`). No stop. Seen in closed loop: five pitch-joint
+  acceleration rows and a tcp floor (``tests/solvers/test_solver_sjs_closed_loop.py``), where
+  the first implementation stopped although the boxes were feasible.
+- Otherwise the rows genuinely conflict (the boxes cannot all hold, e.g. a wall that asks for
+  more deceleration than the joints' acceleration limits allow): the stop strategy.
+
+The loop counts as a conflict only what survives these tests; ``conflict_tolerance`` separates
+"numerically in the span" (where a force would grow like ``1/√δ``) from a regular row.
 
 **Stop strategy** (ch. 1.3): every joint is braked with ``q̈_stop = clip(-D_stop q̇, -a_stop,
 a_stop)``, ``τ = M q̈_stop + ν + g``, ``diag.stopped`` is set and an event is raised. The stop
@@ -168,9 +176,6 @@ class SaturationLoop:
         self._jp = self._jpwp[:n]
         self._wp = self._jpwp[n:]
         self._bUW = np.zeros(2 * n)
-        # J_sat (saturation order) = R U: row k of R holds the coefficients of saturated row k
-        # on the basis (lower triangular after Gram-Schmidt, full after a re-targeting).
-        self._R = np.zeros((mm, mm))
         self._tol = config.tolerance
         self._ctol = config.conflict_tolerance
         self._NN = np.zeros((n, n))
@@ -327,12 +332,13 @@ class SaturationLoop:
             np.dot(Mi, row, out=w)
             alpha = float(np.dot(row, w))
         jp, wp = self._jp, self._wp
-        b = self._b[:m]
-        if m:
-            if i >= 0:
-                np.copyto(b, self._W[:m, i])
-            else:
+        if i >= 0:
+            b = self._W[:m, i]  # a view: used before the basis changes
+        else:
+            b = self._b[:m]
+            if m:
                 np.dot(self._U[:m], w, out=b)
+        if m:
             bUW = self._bUW
             np.dot(b, self._UW2[:m], out=bUW)  # [Σ b_k u_k, Σ b_k M⁻¹ u_kᵀ]
             n = self.solver.nv
@@ -365,16 +371,11 @@ class SaturationLoop:
     def _append(self, j: int, t: float, delta: float, bf: float) -> None:
         """Add row ``j`` saturated at ``t``.
 
-        Its M⁻¹-orthogonal part is in ``_jp``, ``_wp``, its coefficients on the basis in ``_b``.
+        Its M⁻¹-orthogonal part is in ``_jp``, ``_wp``.
         """
         s = self.solver
         m = len(self.sat_rows)
         sq = math.sqrt(delta)
-        R = self._R
-        if m:
-            np.copyto(R[m, :m], self._b[:m])
-            R[:m, m] = 0.0
-        R[m, m] = sq
         self._F[m] = (t - self._drift(j) - bf) / sq
         np.multiply(self._jpwp, 1.0 / sq, out=self._UW2[m])
         k = self.m_max - 1 - m
@@ -411,7 +412,8 @@ class SaturationLoop:
         ``c̈_j``, takes its place (the same span, so the same ``N_sat``). If the capacity of all
         rows is smaller than the gap, the rows genuinely conflict.
 
-        ``β`` comes from the basis: ``j ≈ bᵀ U`` and ``J_sat = R U`` give ``Rᵀ β = b``.
+        ``β`` comes from the basis: ``j ≈ bᵀ U`` and ``J_sat = R U``, ``R = J_sat M⁻¹ Uᵀ``, give
+        ``Rᵀ β = b``.
 
         Args:
             snap: The snapshot.
@@ -430,7 +432,8 @@ class SaturationLoop:
         m = len(self.sat_rows)
         mm = self.m_max
         rows = list(self.sat_rows)
-        beta = _lapack.solve(self._R[:m, :m].T, b) if m else b  # j = Σ β_i J_i (+ j_⊥)
+        # J_sat = R U with R = J_sat M⁻¹ Uᵀ (U W ᵀ = I); j ≈ bᵀ U = βᵀ J_sat: Rᵀ β = b.
+        beta = _lapack.solve((self.Jc[rows] @ self._W[:m].T).T, np.ascontiguousarray(b)) if m else b
         if m and np.isfinite(beta).all():
             targets = self.target[mm - m : mm][::-1].tolist()  # saturation order
             bl = beta.tolist()
@@ -514,7 +517,6 @@ class SaturationLoop:
         t = np.array(targets)
         drift = self._ddc0[idx] + JS @ s._a_nu
         self._F[:m] = _lapack.solve(P, t - drift)
-        self._R[:m, :m] = P
         rev = slice(mm - m, mm)
         self.JS[rev] = JS[::-1]
         self.dJS[rev] = self.dJc[idx][::-1]
