@@ -12,9 +12,9 @@ sim:
   control_period: 0.001
   physics_dt: 0.0005
   wrenches:
-    - {name: pull1, body: flange, force: [0.0, 40.0, 0.0], t0: 3.0, t1: 4.0, ramp: 0.2}
-    - {name: pull2, body: flange, force: [-40.0, 0.0, 0.0], t0: 7.0, t1: 8.0, ramp: 0.2}
-    - {name: pull3, body: flange, force: [0.0, -28.0, 28.0], t0: 11.0, t1: 12.0, ramp: 0.2}
+    - {name: pull1, body: flange, force: [0.0, 20.0, 0.0], t0: 3.0, t1: 4.0, ramp: 0.2}
+    - {name: pull2, body: flange, force: [-20.0, 0.0, 0.0], t0: 7.0, t1: 8.0, ramp: 0.2}
+    - {name: pull3, body: flange, force: [0.0, -14.0, 14.0], t0: 11.0, t1: 12.0, ramp: 0.2}
 controller:
   solver: {kind: augmented}
   tasks:
@@ -30,7 +30,7 @@ controller:
       stiffness: 400.0
       damping: 40.0
       law: time_indexed
-      orientation: {axes: tool_axis, stiffness: 400.0, damping: 40.0, max_speed: 1.0}
+      orientation: {axes: tool_axis, stiffness: 400.0, damping: 40.0, max_speed: 1.0, smoothing: 0.02}
     - kind: joint_posture
       name: posture
       impedance: iwis

@@ -1,5 +1,5 @@
 # Thesis 5.2.2, second experiment (Table 5.4 right): the smooth scan of ch5_scan_smooth.yaml while a
-# person pulls the tool out of the trajectory zone three times (scripted 40 N pulls at the flange,
+# person pulls the tool out of the trajectory zone three times (scripted 20 N pulls at the flange,
 # 1 s each, in three horizontal directions). The mode switches to interaction, the speed limit to
 # s_int, the spring force stays bounded (D s_int per unit mass), and the scan resumes where it was.
 # ch5_pull_baseline.yaml: the same pulls against a fixed-stiffness, time-indexed impedance.
@@ -13,9 +13,9 @@ sim:
   control_period: 0.001
   physics_dt: 0.0005
   wrenches:
-    - {name: pull1, body: flange, force: [0.0, 40.0, 0.0], t0: 3.0, t1: 4.0, ramp: 0.2}
-    - {name: pull2, body: flange, force: [-40.0, 0.0, 0.0], t0: 7.0, t1: 8.0, ramp: 0.2}
-    - {name: pull3, body: flange, force: [0.0, -28.0, 28.0], t0: 11.0, t1: 12.0, ramp: 0.2}
+    - {name: pull1, body: flange, force: [0.0, 20.0, 0.0], t0: 3.0, t1: 4.0, ramp: 0.2}
+    - {name: pull2, body: flange, force: [-20.0, 0.0, 0.0], t0: 7.0, t1: 8.0, ramp: 0.2}
+    - {name: pull3, body: flange, force: [0.0, -14.0, 14.0], t0: 11.0, t1: 12.0, ramp: 0.2}
 controller:
   solver: {kind: augmented}
   tasks:
@@ -30,7 +30,7 @@ controller:
       s_tr: 0.08
       stiffness: 400.0
       damping: 40.0
-      orientation: {axes: tool_axis, stiffness: 400.0, damping: 40.0, max_speed: 1.0}
+      orientation: {axes: tool_axis, stiffness: 400.0, damping: 40.0, max_speed: 1.0, smoothing: 0.02}
     - kind: joint_posture
       name: posture
       impedance: iwis

@@ -27,7 +27,7 @@ controller:
       s_tr: 0.08
       stiffness: 400.0
       damping: 40.0
-      orientation: {axes: tool_axis, stiffness: 400.0, damping: 40.0, max_speed: 1.0}
+      orientation: {axes: tool_axis, stiffness: 400.0, damping: 40.0, max_speed: 1.0, smoothing: 0.02}
     - kind: joint_posture
       name: posture
       impedance: iwis

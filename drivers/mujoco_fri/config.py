@@ -258,6 +258,24 @@ class DivergenceConfig(StrictModel):
     max_position: Angle = Field(default=20.0, gt=0, allow_inf_nan=False)
 
 
+class SpringConfig(StrictModel):
+    """A hand that holds a point: a stiff spring-damper from the point to an anchor.
+
+    Adds ``F = k (a - p) - d ṗ`` [N] (world axes) to the wrench's constant force, scaled by the
+    same trapezoid, where ``p`` and ``ṗ`` are the point's position and velocity.
+
+    Attributes:
+        stiffness: ``k`` [N/m].
+        damping: ``d`` [N·s/m].
+        anchor: ``a`` [m], world; ``null``: where the point is when the wrench becomes active
+            (the robot is held where it is).
+    """
+
+    stiffness: float = Field(gt=0, allow_inf_nan=False)
+    damping: float = Field(default=0.0, ge=0, allow_inf_nan=False)
+    anchor: Vec3 | None = None
+
+
 class WrenchConfig(StrictModel):
     """A scripted external wrench (a person's push, a tool reaction).
 
@@ -274,6 +292,7 @@ class WrenchConfig(StrictModel):
         t0: Start [s].
         t1: End [s]; ``null``: never ends.
         ramp: Ramp time [s] at each end.
+        spring: A spring-damper to an anchor added to ``force`` (a holding hand), or none.
     """
 
     name: str | None = None
@@ -284,6 +303,7 @@ class WrenchConfig(StrictModel):
     t0: float = Field(default=0.0, ge=0, allow_inf_nan=False)
     t1: float | None = None
     ramp: float = Field(default=0.0, ge=0, allow_inf_nan=False)
+    spring: SpringConfig | None = None
 
     @field_validator("t1")
     @classmethod
@@ -365,7 +385,7 @@ class SimConfig(StrictModel):
         h = info.data.get("physics_dt")
         if h is not None:
             ratio = v / h
-            if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+            if not math.isfinite(ratio) or ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
                 raise invalid(f"{v} s is not an integer multiple of physics_dt ({h} s)")
         return v
 

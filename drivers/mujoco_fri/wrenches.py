@@ -4,6 +4,11 @@
 axes. A force ``F`` at a point ``p`` of a body therefore enters as ``(F, τ + (p - c) × F)`` with
 ``c`` the body's CoM. The robot rewrites the whole array every physics step (a passive viewer
 clears it on each sync), from the kinematics of that step.
+
+A wrench with a ``spring`` (a holding hand) depends on the state: its force is computed in
+`ScriptedWrenches.apply` from the point's position and velocity after ``mj_step1`` and kept, so
+the ground truth (`joint_torque`, `applied`) reports the force that acted in that step. An anchor
+left open is taken where the point is when the wrench becomes active, and released when it ends.
 """
 
 from __future__ import annotations
@@ -61,12 +66,19 @@ class ScriptedWrenches:
 
     def __init__(self, sim_model: SimModel, cfgs: list[WrenchConfig]) -> None:
         self._cfgs = list(cfgs)
+        self._model = sim_model.model
         self._bodies = [sim_model.body_id(c.body, key=f"wrenches[{i}].body") for i, c in enumerate(cfgs)]
         self._names = [c.name or f"wrench{i}" for i, c in enumerate(cfgs)]
         self._body_names = [sim_model.model.body(b).name for b in self._bodies]
         self._point = [np.array(c.point, dtype=float) for c in cfgs]
         self._force = [np.array(c.force, dtype=float) for c in cfgs]
         self._torque = [np.array(c.torque, dtype=float) for c in cfgs]
+        self._spring_f = [np.zeros(3) for _ in cfgs]
+        self._anchor: list[FloatArray | None] = [
+            None if c.spring is None or c.spring.anchor is None else np.array(c.spring.anchor, dtype=float)
+            for c in cfgs
+        ]
+        self._vel = np.zeros(6)
         self._p = np.zeros(3)
         self._f = np.zeros(3)
         self._m = np.zeros(3)
@@ -85,6 +97,36 @@ class ScriptedWrenches:
         c = self._cfgs[i]
         return ramp_scale(t, c.t0, c.t1, c.ramp)
 
+    def _force_at(self, i: int, s: float, out: FloatArray) -> FloatArray:
+        """Scaled force of wrench ``i`` [N]: constant part plus the spring force of the last apply."""
+        np.add(self._force[i], self._spring_f[i], out=out)
+        out *= s
+        return out
+
+    def _update_spring(self, i: int, data: mujoco.MjData, p: FloatArray, active: bool) -> None:
+        """Spring force ``k (a - p) - d ṗ`` at the point ``p`` (velocities current)."""
+        sp = self._cfgs[i].spring
+        if sp is None:
+            return
+        f = self._spring_f[i]
+        if not active:
+            f[:] = 0.0
+            if sp.anchor is None:
+                self._anchor[i] = None
+            return
+        anchor = self._anchor[i]
+        if anchor is None:
+            anchor = p.copy()
+            self._anchor[i] = anchor
+        b = self._bodies[i]
+        mujoco.mj_objectVelocity(self._model, data, mujoco.mjtObj.mjOBJ_BODY, b, self._vel, 0)
+        np.subtract(p, data.xpos[b], out=self._tmp)
+        v = np.cross(self._vel[:3], self._tmp)
+        v += self._vel[3:]
+        np.subtract(anchor, p, out=f)
+        f *= sp.stiffness
+        f -= sp.damping * v
+
     def apply(self, t: float, data: mujoco.MjData) -> bool:
         """Add the wrenches active at ``t`` to ``data.xfrc_applied`` (kinematics must be current).
 
@@ -94,10 +136,14 @@ class ScriptedWrenches:
         active = False
         for i, b in enumerate(self._bodies):
             s = self._scale(i, t)
+            c = self._cfgs[i]
+            on = c.t0 <= t and (c.t1 is None or t <= c.t1)
+            if c.spring is not None:
+                self._update_spring(i, data, self._point_world(data, i, self._p), on)
             if s == 0.0:
                 continue
             active = True
-            np.multiply(self._force[i], s, out=self._f)
+            self._force_at(i, s, self._f)
             np.multiply(self._torque[i], s, out=self._m)
             p = self._point_world(data, i, self._p)
             np.subtract(p, data.xipos[b], out=self._tmp)
@@ -124,7 +170,7 @@ class ScriptedWrenches:
             s = self._scale(i, t)
             if s == 0.0:
                 continue
-            np.multiply(self._force[i], s, out=self._f)
+            self._force_at(i, s, self._f)
             np.multiply(self._torque[i], s, out=self._m)
             p = self._point_world(data, i, self._p)
             mujoco.mj_applyFT(model, data, self._f, self._m, p, b, out)
@@ -142,7 +188,7 @@ class ScriptedWrenches:
                     name=self._names[i],
                     body=self._body_names[i],
                     point=self._point_world(data, i, np.zeros(3)),
-                    force=self._force[i] * s,
+                    force=self._force_at(i, s, np.zeros(3)),
                     torque=self._torque[i] * s,
                 )
             )

@@ -124,12 +124,17 @@ class TimcOrientationConfig(StrictModel):
         damping: Unit-mass damping [1/s].
         max_speed: Rotation speed limit in trajectory mode ``ω_tr`` [rad/s], scaled by
             ``s_max/s_tr`` in the other modes.
+        smoothing: Standard deviation [m] of arc length of the Gaussian filter applied to the
+            target tool axes along the path (`TimcPath.smoothed_tool_axes`); 0: raw normals.
+            A noisy recorded surface needs it: its face normals jump by tens of degrees from
+            one waypoint to the next.
     """
 
     axes: Literal["tool_axis", "full"] = "tool_axis"
     stiffness: float = Field(default=400.0, gt=0.0)
     damping: float = Field(default=40.0, gt=0.0)
     max_speed: float = Field(default=0.8, gt=0.0)
+    smoothing: float = Field(default=0.0, ge=0.0, allow_inf_nan=False)
 
 
 class TimcTaskConfig(StrictModel):
@@ -214,9 +219,11 @@ class TimcTask(Task):
         self.Do = 0.0 if ori is None else ori.damping
         self.w_tr = 0.0 if ori is None else ori.max_speed
         self._time_indexed = cfg.law == "time_indexed"
+        self._axes: FloatArray | None = None
         if n_rot:
-            if path.tool_axes is None:
+            if path.tool_axes is None or ori is None:
                 raise ConfigError(f"task {name!r}: orientation rows need path normals")
+            self._axes = path.smoothed_tool_axes(ori.smoothing)
             self._q_w = np.zeros((path.n, 4))
             self._fill_targets()
         self._dx = np.zeros(3)
@@ -242,7 +249,7 @@ class TimcTask(Task):
 
     def _fill_targets(self) -> None:
         """Target quaternions of the full-frame orientation (z = -n, x along the path)."""
-        axes = self.path.tool_axes
+        axes = self._axes
         if axes is None:
             return
         pts = self.path.points
@@ -257,6 +264,11 @@ class TimcTask(Task):
             x /= np.linalg.norm(x)
             R = np.column_stack([x, np.cross(z, x), z])
             quat_from_matrix(R, out=self._q_w[i])
+
+    @property
+    def target_axes(self) -> FloatArray | None:
+        """``(n_w, 3)`` target tool axes (smoothed if configured), ``None`` without orientation."""
+        return self._axes
 
     @property
     def frames(self) -> tuple[str, ...]:
@@ -368,7 +380,7 @@ class TimcTask(Task):
 
     def _orientation_rows(self, fs: FrameState) -> None:
         """Fill rows 3.. with the tool-axis (2) or full-frame (3) orientation law."""
-        axes = self.path.tool_axes
+        axes = self._axes
         if axes is None:  # pragma: no cover - checked at construction
             return
         R = fs.R

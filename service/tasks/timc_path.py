@@ -55,6 +55,43 @@ class TimcPath:
         self.cumulative = np.concatenate([[0.0], np.cumsum(seg)])
         self.remaining = self.cumulative[-1] - self.cumulative
 
+    def smoothed_tool_axes(self, sigma: float) -> FloatArray | None:
+        """Tool axes low-pass filtered along the path (a Gaussian window in arc length).
+
+        A recorded surface (thesis model 3) has normals that jump from face to face; the tool is
+        meant to be perpendicular to the underlying surface, not to the recording noise. Each
+        axis is replaced by the normalised Gaussian-weighted mean ``Σ_j g(s_j - s_i) a_j`` with
+        ``g(d) = exp(-d²/(2σ²))`` over the waypoints within ``4σ`` of arc length; the filter
+        depends on the path only (time invariant), so it can be done once.
+
+        Args:
+            sigma: Standard deviation of the window [m] of arc length; 0: the axes unchanged.
+
+        Returns:
+            ``(n_w, 3)`` unit axes (a new array), or ``None`` without normals.
+
+        Raises:
+            ConfigError: If ``sigma < 0`` or an averaged axis vanishes (opposite normals).
+        """
+        if self.tool_axes is None:
+            return None
+        if sigma < 0.0 or not np.isfinite(sigma):
+            raise ConfigError(f"orientation smoothing: expected sigma >= 0 [m], got {sigma}")
+        if sigma == 0.0:
+            return self.tool_axes.copy()
+        s, a = self.cumulative, self.tool_axes
+        lo = np.searchsorted(s, s - 4.0 * sigma, side="left")
+        hi = np.searchsorted(s, s + 4.0 * sigma, side="right")
+        out = np.empty_like(a)
+        for i in range(self.n):
+            w = np.exp(-0.5 * ((s[lo[i]:hi[i]] - s[i]) / sigma) ** 2)
+            m = w @ a[lo[i]:hi[i]]
+            norm = float(np.linalg.norm(m))
+            if norm < 1e-9:
+                raise ConfigError(f"orientation smoothing: the mean axis at waypoint {i} vanishes")
+            out[i] = m / norm
+        return out
+
     @property
     def n(self) -> int:
         """Number of waypoints ``n_w``."""

@@ -277,3 +277,44 @@ def test_orientation_needs_normals() -> None:
     })
     with pytest.raises(ConfigError, match="normals"):
         cfg.build(None)  # type: ignore[arg-type]
+
+
+def test_smoothed_tool_axes() -> None:
+    s = np.linspace(0.0, 0.2, 201)  # 1 mm spacing
+    pts = np.column_stack([s, np.zeros_like(s), np.zeros_like(s)])
+    # normals turning linearly with arc length: a symmetric window keeps the interior ones
+    th = 2.0 * s
+    nrm = np.column_stack([np.sin(th), np.zeros_like(s), np.cos(th)])
+    path = TimcPath(pts, nrm)
+    sm = path.smoothed_tool_axes(0.0101)  # 4σ between waypoints: a symmetric window
+    assert sm is not None
+    interior = slice(45, -45)  # farther than 4σ from the ends
+    np.testing.assert_allclose(sm[interior], -nrm[interior], atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(sm, axis=1), 1.0)
+    np.testing.assert_array_equal(path.smoothed_tool_axes(0.0), path.tool_axes)
+    # noisy normals (±30° jitter from one waypoint to the next): the filtered axes turn little
+    rng = np.random.default_rng(0)
+    noisy = np.column_stack([rng.uniform(-0.6, 0.6, 201), rng.uniform(-0.6, 0.6, 201), np.ones(201)])
+    npath = TimcPath(pts, noisy)
+    a = npath.smoothed_tool_axes(0.01)
+    assert a is not None and npath.tool_axes is not None
+
+    def turn(x: np.ndarray) -> float:
+        return float(np.degrees(np.arccos(np.clip(np.sum(x[1:] * x[:-1], axis=1), -1, 1))).max())
+
+    print(f"max axis change per waypoint: raw {turn(npath.tool_axes):.1f} deg, "
+          f"smoothed {turn(a):.2f} deg")
+    assert turn(npath.tool_axes) > 30.0 and turn(a) < 2.0
+    # against the mean normal direction, the filtered axes are close to -z
+    assert np.degrees(np.arccos(np.clip(-a[:, 2], -1, 1))).max() < 12.0
+    with pytest.raises(ConfigError, match="sigma"):
+        path.smoothed_tool_axes(-0.1)
+    assert TimcPath(pts).smoothed_tool_axes(0.01) is None
+    # the task takes the filtered axes as its targets
+    cfg = TimcTaskConfig.model_validate({
+        "kind": "timc", "path": {"kind": "points", "points": pts.tolist(), "normals": noisy.tolist()},
+        "orientation": {"axes": "tool_axis", "smoothing": 0.01},
+    })
+    task = TimcTask(7, cfg.path.build(), cfg)
+    assert task.target_axes is not None
+    np.testing.assert_allclose(task.target_axes, a, atol=1e-12)

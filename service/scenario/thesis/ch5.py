@@ -50,6 +50,8 @@ class TimcSeries:
         e_kin: ``½ q̇ᵀ M q̇`` [J].
         e_pot: Spring potential [J].
         tau_ext: ``‖τ_ext‖`` (true) [Nm].
+        axis_error: Angle between the tool axis and the active waypoint's target axis [rad]
+            (NaN without orientation rows).
         path: Waypoints (n, 3).
         finished_t: Time the last waypoint was reached [s] (NaN if never).
     """
@@ -65,6 +67,7 @@ class TimcSeries:
     e_kin: FloatArray
     e_pot: FloatArray
     tau_ext: FloatArray
+    axis_error: FloatArray
     path: FloatArray
     finished_t: float
 
@@ -113,7 +116,9 @@ def replay_timc(rec: Recording, scenario: ScenarioConfig, robot: RobotConfig) ->
         raise ConfigError("timc task expected")
     t, q, dq = rec["t"], rec["truth/q"], rec["truth/dq"]
     n = len(t)
-    out = {k: np.zeros(n) for k in ("speed", "mode", "index", "s_max", "v", "r", "e_kin", "e_pot")}
+    keys = ("speed", "mode", "index", "s_max", "v", "r", "e_kin", "e_pot", "axis_error")
+    out = {k: np.zeros(n) for k in keys}
+    axes = task.target_axes
     x = np.zeros((n, 3))
     finished = np.nan
     for k in range(n):
@@ -131,6 +136,8 @@ def replay_timc(rec: Recording, scenario: ScenarioConfig, robot: RobotConfig) ->
         out["r"][k] = task.distance
         out["e_kin"][k] = snap.kinetic_energy()
         out["e_pot"][k] = task.potential_energy
+        out["axis_error"][k] = (np.nan if axes is None else
+                                float(np.arccos(np.clip(fs.R[:, 2] @ axes[task.index], -1.0, 1.0))))
         if task.finished and np.isnan(finished):
             finished = float(t[k])
     tau = np.linalg.norm(rec["truth/tau_ext"], axis=1)
@@ -154,6 +161,8 @@ def summarize_timc(s: TimcSeries, cfg: dict[str, float]) -> dict[str, Any]:
         "potential_max_j": float(s.e_pot.max()),
         "total_max_j": float(s.e_total.max()),
         "speed_max": float(s.speed.max()),
+        "axis_error_max_rad": float(np.nanmax(s.axis_error)) if np.any(np.isfinite(s.axis_error))
+        else float("nan"),
         "speed_median_trajectory_free": float(np.median(s.speed[traj & free & settled]))
         if np.any(traj & free & settled) else float("nan"),
         "speed_median_interaction_free": float(np.median(s.speed[inter & free & settled]))
