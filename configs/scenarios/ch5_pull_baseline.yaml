@@ -5,16 +5,16 @@
 name: ch5_pull_baseline
 description: Thesis 5.2.2 baseline - the same pulls against a fixed-stiffness time-indexed impedance on the same path
 robot: ../robots/iiwa14/robot.yaml
-duration: 22.0
+duration: 26.0
 initial:
   q: {deg: [0.0, 55.0, 0.0, -82.6, 0.0, 42.5, 0.0]}
 sim:
   control_period: 0.001
   physics_dt: 0.0005
   wrenches:
-    - {name: pull1, body: flange, force: [0.0, 20.0, 0.0], t0: 3.0, t1: 4.0, ramp: 0.2}
-    - {name: pull2, body: flange, force: [-20.0, 0.0, 0.0], t0: 7.0, t1: 8.0, ramp: 0.2}
-    - {name: pull3, body: flange, force: [0.0, -14.0, 14.0], t0: 11.0, t1: 12.0, ramp: 0.2}
+    - {name: pull1, body: flange, force: [0.0, 20.0, 0.0], t0: 3.0, t1: 3.6, ramp: 0.2}
+    - {name: pull2, body: flange, force: [-20.0, 0.0, 0.0], t0: 7.0, t1: 7.6, ramp: 0.2}
+    - {name: pull3, body: flange, force: [0.0, -14.0, 14.0], t0: 11.0, t1: 11.6, ramp: 0.2}
 controller:
   solver: {kind: augmented}
   tasks:
@@ -36,9 +36,6 @@ controller:
       impedance: iwis
       stiffness: [60, 60, 40, 40, 20, 10, 5]
       damping_ratio: 0.9
-    - kind: joint_damping
-      name: damping
-      damping: 5.0
   constraints:
     - kind: joint_limits
       name: joint_limits

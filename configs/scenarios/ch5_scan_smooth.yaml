@@ -32,9 +32,6 @@ controller:
       impedance: iwis
       stiffness: [60, 60, 40, 40, 20, 10, 5]
       damping_ratio: 0.9
-    - kind: joint_damping
-      name: damping
-      damping: 5.0
   constraints:
     - kind: joint_limits
       name: joint_limits

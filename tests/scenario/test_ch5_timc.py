@@ -50,3 +50,52 @@ def test_smooth_scan_full(tmp_path: Path) -> None:
     assert summ["max_waypoint_distance_m"] < 0.012
     # measured 0.23 J: above the thesis's 0.15 J (see the issue report)
     assert summ["kinetic_max_j"] < 0.3
+
+
+def _hold(hold: float, release_after: float) -> dict[str, object]:
+    """Overrides: the 20 N pull at 3 s, then a holding hand for ``hold`` s from 3.8 s."""
+    return {
+        "sim.wrenches": [
+            {"name": "pull", "body": "flange", "force": [0.0, 20.0, 0.0], "t0": 3.0, "t1": 4.0, "ramp": 0.2},
+            {"name": "hold", "body": "flange", "t0": 3.8, "t1": 3.8 + hold, "ramp": 0.1,
+             "spring": {"stiffness": 3000.0, "damping": 150.0}},
+        ],
+        "duration": 3.8 + hold + release_after,
+    }
+
+
+def test_held_duration_does_not_matter_short(tmp_path: Path) -> None:
+    """Pulled out and held 0.5 s or 1.5 s: after the release the runs match, shifted by the hold."""
+    after = 1.5
+    runs = {}
+    for hold in (0.5, 1.5):
+        report, s = _run("ch5_held_1s.yaml", tmp_path / f"h{hold}", **_hold(hold, after))
+        assert report["ok"]
+        rel = s.t >= 3.8 + hold
+        runs[hold] = (s, rel)
+    (a, ra), (b, rb) = runs[0.5], runs[1.5]
+    held = (b.t >= 4.2) & (b.t < 5.1)  # hand ramps off from 5.2 s
+    print(f"held: max speed {b.speed[held].max():.4f} m/s, mode {set(b.mode[held].astype(int))}; "
+          f"index after release {a.index[ra][-1]:.0f} vs {b.index[rb][-1]:.0f}; "
+          f"E_T peak {a.e_total.max():.3f} vs {b.e_total.max():.3f} J")
+    assert b.speed[held].max() < 0.01 and np.all(b.mode[held] == 1)  # held still, in interaction
+    n = min(ra.sum(), rb.sum())
+    assert abs(int(a.index[ra][n - 1]) - int(b.index[rb][n - 1])) <= 1
+    assert a.r[ra][n - 1] < a.r[ra][0] - 0.05  # it returns towards the path at about s_int
+    assert a.e_total.max() == pytest.approx(b.e_total.max(), rel=0.02)
+    assert np.max(np.abs(a.x[ra][:n] - b.x[rb][:n])) < 0.003
+
+
+@pytest.mark.long
+def test_held_1s_vs_5s(tmp_path: Path) -> None:
+    out = {}
+    for hold in (1, 5):
+        report, s = _run(f"ch5_held_{hold}s.yaml", tmp_path / f"h{hold}")
+        assert report["ok"]
+        out[hold] = (summarize_timc(s, {}), s)
+    (a, _), (b, _) = out[1], out[5]
+    print("held 1 s:", {k: a[k] for k in ("finished_t", "total_max_j", "kinetic_max_j")})
+    print("held 5 s:", {k: b[k] for k in ("finished_t", "total_max_j", "kinetic_max_j")})
+    assert a["waypoints_reached"] == b["waypoints_reached"] == 400
+    assert b["finished_t"] - a["finished_t"] == pytest.approx(4.0, abs=0.05)
+    assert b["total_max_j"] == pytest.approx(a["total_max_j"], rel=0.02)
