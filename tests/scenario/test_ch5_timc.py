@@ -48,8 +48,19 @@ def test_smooth_scan_full(tmp_path: Path) -> None:
     print("full smooth:", summ)
     assert report["ok"] and summ["waypoints_reached"] == 400 and not np.isnan(s.finished_t)
     assert summ["max_waypoint_distance_m"] < 0.012
-    # measured 0.23 J: above the thesis's 0.15 J (see the issue report)
-    assert summ["kinetic_max_j"] < 0.3
+    # measured 0.168 J (tool axes filtered with σ = 20 mm): above the thesis's 0.15 J; about
+    # 0.1 J of it is null-space motion (joints 1, 3, 5) while the tool axis precesses
+    assert summ["kinetic_max_j"] < 0.2
+
+
+@pytest.mark.long
+def test_noisy_scan_full(tmp_path: Path) -> None:
+    report, s = _run("ch5_scan_noisy.yaml", tmp_path)
+    summ = summarize_timc(s, {})
+    print("full noisy:", summ)
+    assert report["ok"] and summ["waypoints_reached"] == summ["waypoints"] and not np.isnan(s.finished_t)
+    assert summ["max_waypoint_distance_m"] < 0.012
+    assert summ["kinetic_max_j"] < 0.15 and summ["speed_max"] < 0.1
 
 
 def _hold(hold: float, release_after: float) -> dict[str, object]:
