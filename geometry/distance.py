@@ -373,6 +373,10 @@ class CollisionScene:
         """
         return tuple(r.name for r in self._rows[self._robot(robot).name])
 
+    def row_frames(self, robot: str) -> tuple[str, ...]:
+        """Link frame of every row of ``robot`` (the frame its critical point is fixed to)."""
+        return tuple(r.frame for r in self._rows[self._robot(robot).name])
+
     @property
     def pair_count(self) -> int:
         """Number of distinct geometric pairs (rows of two robots on one pair share it)."""

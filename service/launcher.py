@@ -1,9 +1,10 @@
 """The cell's command-line processes and the launcher.
 
-``phri driver|controller|monitor <cell.yaml>`` run one process of a cell; ``phri up
-<cell.yaml>`` starts every process of the cell as a child, watches them (a child that dies is
-restarted a few times), and on SIGINT/SIGTERM stops them in a safe order: controllers first (the
-robots' sessions end and they brake), then drivers, then the monitor (so it records the end).
+``phri driver|controller|geometry|monitor <cell.yaml>`` run one process of a cell; ``phri up
+<cell.yaml>`` starts every process of the cell as a child (the geometry process when the cell
+has a ``geometry`` section), watches them (a child that dies is restarted a few times), and on
+SIGINT/SIGTERM stops them in a safe order: controllers first (the robots' sessions end and they
+brake), then the geometry process, then drivers, then the monitor (so it records the end).
 ``phri status <cell.yaml>`` asks every process's status queryable.
 """
 
@@ -28,7 +29,7 @@ from service.nodes.process import StopFlag
 
 log = logging.getLogger(__name__)
 
-STOP_ORDER = ("controller", "driver", "monitor")
+STOP_ORDER = ("controller", "geometry", "driver", "monitor")
 """Roles in the order ``phri up`` stops them."""
 
 
@@ -56,6 +57,15 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     cell = load_cell(args.cell)
     setup = load_robot_setup(cell, args.robot)
     node = ControllerNode(cell, setup, mode=args.mode, summary=args.summary, compute_log=args.compute_log)
+    return node.run(stop)
+
+
+def _cmd_geometry(args: argparse.Namespace) -> int:
+    stop = StopFlag()
+    from geometry.node import GeometryNode
+
+    cell = load_cell(args.cell)
+    node = GeometryNode(cell, mode=args.mode, summary=args.summary, compute_log=args.compute_log)
     return node.run(stop)
 
 
@@ -120,6 +130,8 @@ class Launcher:
             if self.duration is not None:
                 drv += ["--duration", repr(self.duration)]
             self.children.append(Child(f"{r.name}.driver", "driver", drv))
+        if cell.geometry is not None:
+            self.children.append(Child("geometry", "geometry", [*base, "geometry", str(cell_path), *common]))
         for r in cell.robots:
             self.children.append(Child(f"{r.name}.controller", "controller",
                                        [*base, "controller", str(cell_path), "--robot", r.name, *common]))
@@ -264,6 +276,8 @@ def expected_processes(cell: CellConfig, *, monitor: bool | None = None) -> list
     for r in cell.robots:
         rk = cell.keys(r)
         keys += [rk.process("driver").status, rk.process("controller").status]
+    if cell.geometry is not None:
+        keys.append(cell_process(cell.name, "geometry").status)
     if cell.monitor.enabled if monitor is None else monitor:
         keys.append(cell_process(cell.name, "monitor").status)
     return keys
@@ -281,6 +295,10 @@ def _fmt(status: dict[str, Any]) -> str:
         return (f"commanding {status['commanding']}, state {status['state']}, cycles {status['cycles']}, "
                 f"late {status['late']}, active {status['active_constraints']}, driver {status['driver']}, "
                 f"errors {len(status['errors'])}")
+    if role == "geometry":
+        cu = status.get("compute_us", {})
+        return (f"cycles {status['cycles']}, pairs {status['pairs']}, near {status['near_pairs']}, "
+                f"compute p50/p99 {cu.get('p50')}/{cu.get('p99')} µs")
     if role == "monitor":
         return f"output {status.get('output')}, rows {status.get('rows')}, robots {status.get('robots')}"
     return json.dumps(status)[:200]
@@ -326,6 +344,12 @@ def add_cell_commands(sub: Any) -> None:
     c.add_argument("--summary", type=Path, help="write the final status (JSON) here")
     c.add_argument("--compute-log", type=Path, help="write every cycle's compute time [µs] (.npy) here")
     c.set_defaults(func=_cmd_controller)
+    g = sub.add_parser("geometry", help="run the cell's geometry (FCL critical points) process")
+    g.add_argument("cell", type=Path)
+    g.add_argument("--mode", choices=modes, help="timing mode (default: the cell's)")
+    g.add_argument("--summary", type=Path, help="write the final status (JSON) here")
+    g.add_argument("--compute-log", type=Path, help="write every cycle's compute time [µs] (.npy) here")
+    g.set_defaults(func=_cmd_geometry)
     m = sub.add_parser("monitor", help="run the Rerun monitor of a cell")
     m.add_argument("cell", type=Path)
     out = m.add_mutually_exclusive_group()

@@ -61,6 +61,8 @@ class MessageType(IntEnum):
     """Simulator ground truth (``drivers/mujoco_fri_node.py``)."""
     HEARTBEAT = 5
     """Process heartbeat (``service/bus/heartbeat.py``)."""
+    CRITICAL_POINTS = 6
+    """Critical points of one robot from the geometry process (``geometry/messages.py``)."""
 
 
 class DecodeError(PhriError):

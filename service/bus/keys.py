@@ -6,6 +6,7 @@ Data (``<cell>`` and ``<robot>`` are names from the cell config)::
     <cell>/<robot>/fri/command      commands answering them (controller)
     <cell>/<robot>/sim/truth        simulator ground truth, evaluation only (driver)
     <cell>/<robot>/control/diag     compact controller diagnostics (controller)
+    <cell>/<robot>/geometry/critical_points   critical points of the robot's pairs (geometry)
 
 Per process (``<scope>`` is ``<cell>/<robot>/<role>`` for robot processes, ``<cell>/<role>``
 for cell-wide ones such as the monitor)::
@@ -94,6 +95,11 @@ class RobotKeys:
     def diag(self) -> str:
         """Controller diagnostics."""
         return f"{self.prefix}/control/diag"
+
+    @property
+    def critical_points(self) -> str:
+        """Critical points of the robot's (link, obstacle) pairs."""
+        return f"{self.prefix}/geometry/critical_points"
 
     def process(self, role: str) -> ProcessKeys:
         """Keys of this robot's process ``role`` (``driver``, ``controller``)."""

@@ -165,6 +165,65 @@ class MonitorConfig(StrictModel):
     flush_s: float = Field(default=1.0, gt=0)
 
 
+class GeometryConfig(StrictModel):
+    """The geometry (FCL distance) process of the cell (`geometry.node`).
+
+    Attributes:
+        scene: Collision-scene YAML (`geometry.distance.SceneConfig`; robot names are the cell's),
+            relative to the cell file. The controllers' bus-fed obstacle constraints name the
+            same file.
+        rate_hz: Realtime: geometry cycles per second (on the newest states). Lockstep: one cycle
+            per common state counter of all robots, and the controllers of the scene's robots
+            wait for it (a barrier that keeps the robots in step).
+        process: Its bus endpoints and CPUs.
+        velocity_filter_hz: Cut-off of the joint-velocity estimate of each robot [Hz].
+    """
+
+    scene: Path
+    rate_hz: float = Field(default=1000.0, gt=0, le=10000)
+    process: ProcessConfig = Field(default_factory=ProcessConfig)
+    velocity_filter_hz: float = Field(default=250.0, gt=0)
+
+    @field_validator("scene", mode="before")
+    @classmethod
+    def _resolve(cls, value: Any, info: ValidationInfo) -> Any:
+        if isinstance(value, str | Path):
+            path = Path(value)
+            base = (info.context or {}).get("base_dir")
+            if not path.is_absolute() and base is not None:
+                path = Path(base) / path
+            if not path.is_file():
+                raise ValueError(f"scene file not found: {path}")
+            return path
+        return value
+
+
+class SecurityConfig(StrictModel):
+    """Bus security of the cell (`service.bus.security`): authentication and access control.
+
+    Attributes:
+        mode: ``on``: every process authenticates with its identity from ``credentials`` and
+            enforces the cell's access-control rules (a missing file is an error); ``off``: no
+            security (development only); ``auto``: on when the credentials file exists.
+            ``phri up`` runs ``on`` (creating the file when absent) unless given ``--insecure``;
+            the processes take ``--secure`` / ``--insecure`` to override this setting.
+        credentials: The credentials file (``user:password`` lines, relative to the cell file);
+            create it with ``phri credentials <cell.yaml>``.
+    """
+
+    mode: Literal["auto", "on", "off"] = "auto"
+    credentials: Path = Field(default=Path("runs/credentials"), validate_default=True)
+
+    @field_validator("credentials", mode="before")
+    @classmethod
+    def _relative(cls, value: Any, info: ValidationInfo) -> Any:
+        if isinstance(value, str | Path):
+            path = Path(value)
+            base = (info.context or {}).get("base_dir")
+            return Path(base) / path if not path.is_absolute() and base is not None else path
+        return value
+
+
 class CellConfig(StrictModel):
     """A cell.
 
@@ -174,6 +233,7 @@ class CellConfig(StrictModel):
         bus: Zenoh settings shared by every process (endpoints come from the processes).
         robots: The robots.
         monitor: The monitor.
+        geometry: The geometry process (None: the cell has none).
         duration: Run this long [s] after the first commanding cycle, then stop (None: until
             stopped).
         log_dir: Folder for the children's log files under ``phri up`` (None: inherit stderr).
@@ -184,6 +244,7 @@ class CellConfig(StrictModel):
     bus: BusConfig = Field(default_factory=BusConfig)
     robots: list[RobotEntry] = Field(min_length=1)
     monitor: MonitorConfig = Field(default_factory=MonitorConfig)
+    geometry: GeometryConfig | None = None
     duration: float | None = Field(default=None, gt=0)
     log_dir: Path | None = None
 
@@ -214,6 +275,8 @@ class CellConfig(StrictModel):
         out: list[tuple[str, ProcessConfig]] = []
         for r in self.robots:
             out += [(f"robots.{r.name}.driver", r.driver), (f"robots.{r.name}.controller", r.controller)]
+        if self.geometry is not None:
+            out.append(("geometry.process", self.geometry.process))
         out.append(("monitor.process", self.monitor.process))
         return out
 
@@ -250,8 +313,18 @@ class CellConfig(StrictModel):
         return self._bus(robot.driver, [])
 
     def controller_bus(self, robot: RobotEntry) -> BusConfig:
-        """Bus settings of ``robot``'s controller (connects to its driver by default)."""
-        return self._bus(robot.controller, list(robot.driver.listen))
+        """Bus settings of ``robot``'s controller (connects to its driver, and the geometry process)."""
+        derived = list(robot.driver.listen)
+        if self.geometry is not None:
+            derived += self.geometry.process.listen
+        return self._bus(robot.controller, derived)
+
+    def geometry_bus(self) -> BusConfig:
+        """Bus settings of the geometry process (connects to every driver by default)."""
+        if self.geometry is None:
+            raise ConfigError(f"cell {self.name!r} has no geometry section")
+        drivers = [ep for r in self.robots for ep in r.driver.listen]
+        return self._bus(self.geometry.process, drivers)
 
     def every_listen(self, *, skip_monitor: bool = False) -> list[str]:
         """Every listen endpoint of the cell's processes."""

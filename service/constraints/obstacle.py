@@ -26,6 +26,14 @@ braking distance from ``v_max``) lets an approach at up to ``v_max`` stop in tim
 conservative: the distance is reduced by ``(‖ẋ_c,o‖ + ‖ṗ_r‖) · age``, the farthest the pair can
 have closed since.
 
+**Old or missing data** (``max_age``, ``brake_after``): when the newest data of the source (for
+a bus-fed source, the robot state the geometry process used; otherwise the newest row) is older
+than ``max_age``, every row with a last known point is held at its limit (``c ≥ -d_s``): no
+approach towards the last known obstacles, an approach under way is braked with ``|a_min|``. A
+bus-fed source that has never received data counts as old from controller time 0. Older than
+``max_age + brake_after``: `SafetyStop` (the controller falls back to damping and the robot
+brakes).
+
 **Touching points** (``‖x_c,o - x_c,r‖ < 1e-9``): the row keeps its last direction, else uses the
 direction from the frame origin to ``x_c,o``.
 """
@@ -33,13 +41,15 @@ direction from the frame origin to ``x_c,o``.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Literal
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from service.config.base import StrictModel
 from service.constraints.analytic_obstacles import AnalyticObstaclesConfig
+from service.constraints.bus_source import BusCriticalPointSource
 from service.constraints.critical_point import CriticalPointSource
 from service.constraints.frame_rows import norm3, point_row, point_velocity
 from service.constraints.shaped import ShapedConstraint
@@ -68,8 +78,14 @@ class ObstacleConfig(StrictModel):
         activation: Rows farther than this from ``d_s`` are inactive [m]; default
             ``max(0.1, 1.5 v_max² / (2 |a_min|))`` (``inf`` if ``v_max`` is).
         braking_fraction: ``κ ∈ (0, 1]`` of the velocity shaping (see `shape_box`).
-        source: Where the critical points come from (``analytic``: in-process spheres/boxes).
+        source: Where the critical points come from (``analytic``: in-process spheres/boxes;
+            ``bus``: the cell's geometry process).
         geometry: Bodies, obstacles and pairs of the analytic source.
+        scene: Bus source: the collision-scene YAML the geometry process uses (`SceneConfig`;
+            relative to this file); it fixes the rows.
+        robot: Bus source: this robot's name in the scene.
+        max_age: Data older than this [s] makes the rows conservative (see the module docstring).
+        brake_after: Conservative for longer than this [s]: `SafetyStop` (the robot brakes).
     """
 
     kind: Literal["obstacle"]
@@ -81,8 +97,33 @@ class ObstacleConfig(StrictModel):
     recovery_rate: float = Field(default=DEFAULT_RECOVERY_RATE, gt=0.0, allow_inf_nan=False)
     activation: float | None = Field(default=None, ge=0.0)
     braking_fraction: float = Field(default=1.0, gt=0.0, le=1.0)
-    source: Literal["analytic"] = "analytic"
-    geometry: AnalyticObstaclesConfig
+    source: Literal["analytic", "bus"] = "analytic"
+    geometry: AnalyticObstaclesConfig | None = None
+    scene: Path | None = None
+    robot: str | None = None
+    max_age: float = Field(default=math.inf, gt=0.0)
+    brake_after: float = Field(default=math.inf, ge=0.0)
+
+    @field_validator("scene", mode="before")
+    @classmethod
+    def _resolve_scene(cls, value: Any, info: ValidationInfo) -> Any:
+        if isinstance(value, str | Path):
+            path = Path(value)
+            base = (info.context or {}).get("base_dir")
+            if not path.is_absolute() and base is not None:
+                path = Path(base) / path
+            if not path.is_file():
+                raise ValueError(f"scene file not found: {path}")
+            return path
+        return value
+
+    @model_validator(mode="after")
+    def _source(self) -> ObstacleConfig:
+        if self.source == "analytic" and self.geometry is None:
+            raise ValueError("source analytic needs 'geometry'")
+        if self.source == "bus" and (self.scene is None or self.robot is None):
+            raise ValueError("source bus needs 'scene' and 'robot'")
+        return self
 
     def limits(self, rows: int) -> ShapingLimits:
         """Limits of ``rows`` identical rows."""
@@ -97,9 +138,22 @@ class ObstacleConfig(StrictModel):
         )
 
     def build(self, model: RobotModel) -> ObstacleConstraint:
-        """Create the constraint and its analytic source for ``model``."""
-        source = self.geometry.build()
-        return ObstacleConstraint(model.nv, source, self.limits(len(source.pairs)), name=self.name)
+        """Create the constraint and its source (analytic, or fed from the bus) for ``model``."""
+        source: CriticalPointSource
+        if self.source == "bus":
+            from geometry.distance import SceneConfig  # the scene fixes the rows
+            from service.config.base import load_yaml_model
+
+            if self.scene is None or self.robot is None:  # pragma: no cover - validated
+                raise ConfigError(f"constraint {self.name!r}: bus source needs scene and robot")
+            scene = load_yaml_model(self.scene, SceneConfig).build()
+            source = BusCriticalPointSource(scene.pair_names(self.robot), scene.row_frames(self.robot))
+        else:
+            if self.geometry is None:  # pragma: no cover - validated
+                raise ConfigError(f"constraint {self.name!r}: analytic source needs geometry")
+            source = self.geometry.build()
+        return ObstacleConstraint(model.nv, source, self.limits(len(source.pairs)), name=self.name,
+                                  max_age=self.max_age, brake_after=self.brake_after)
 
 
 class ObstacleConstraint(ShapedConstraint):
@@ -110,9 +164,13 @@ class ObstacleConstraint(ShapedConstraint):
         source: The critical-point source (fixed pairs, one row each).
         limits: Limits of the rows (``c_max = -d_s``, approach speed, braking).
         name: Constraint name.
+        max_age: Data older than this [s] holds every row at its limit.
+        brake_after: Data older than ``max_age + brake_after`` [s] raises `SafetyStop`.
 
     Attributes:
         direction: ``u_c`` of every row of the last cycle, shape (m, 3).
+        data_age: Age of the source's newest data in the last cycle [s].
+        conservative: The last cycle held the rows at their limits (old data).
         missing: Rows without a critical point in the last cycle.
         stale: Rows whose critical point was older than the snapshot in the last cycle.
     """
@@ -120,7 +178,8 @@ class ObstacleConstraint(ShapedConstraint):
     flags_rows = True
 
     def __init__(
-        self, nv: int, source: CriticalPointSource, limits: ShapingLimits, *, name: str = "obstacles"
+        self, nv: int, source: CriticalPointSource, limits: ShapingLimits, *, name: str = "obstacles",
+        max_age: float = math.inf, brake_after: float = math.inf,
     ) -> None:
         m = len(source.pairs)
         if limits.dim != m:
@@ -129,6 +188,10 @@ class ObstacleConstraint(ShapedConstraint):
             raise ConfigError(f"constraint {name!r}: the source has no pairs")
         super().__init__(name, nv, limits)
         self.source = source
+        self.max_age = float(max_age)
+        self.brake_after = float(brake_after)
+        self.data_age = 0.0
+        self.conservative = False
         self.direction = np.zeros((m, 3))
         self.missing = np.zeros(m, dtype=bool)
         self.stale = np.zeros(m, dtype=bool)
@@ -157,6 +220,7 @@ class ObstacleConstraint(ShapedConstraint):
             )
         self.missing[:] = False
         self.stale[:] = False
+        newest = -math.inf
         for i, cp in enumerate(points):
             if cp is None:
                 self._row_missing(i)
@@ -188,12 +252,33 @@ class ObstacleConstraint(ShapedConstraint):
             v_obs = float(u @ cp.obstacle_velocity)
             self._dc[i] = v_rob - v_obs
             dist = cp.distance
+            newest = max(newest, cp.timestamp)
             age = snap.t - cp.timestamp
             if age > 0.0:
                 point_velocity(f, self._r, self._vp)
                 dist -= (norm3(cp.obstacle_velocity) + norm3(self._vp)) * age
                 self.stale[i] = True
             self._c[i] = -dist
+        self._check_age(snap, newest)
+
+    def _check_age(self, snap: ModelSnapshot, newest: float) -> None:
+        """Hold the rows at their limits when the data is old; stop when it stays old."""
+        src = self.source
+        if isinstance(src, BusCriticalPointSource):
+            newest = src.data_time() if src.has_data else 0.0
+        elif newest == -math.inf:
+            newest = snap.t  # nothing in range: no age to judge
+        self.data_age = age = snap.t - newest
+        self.conservative = age > self.max_age
+        if not self.conservative:
+            return
+        if age > self.max_age + self.brake_after:
+            raise SafetyStop(
+                f"constraint {self.name!r}: critical points {age * 1e3:.1f} ms old "
+                f"(limit {self.max_age * 1e3:.1f} ms + {self.brake_after * 1e3:.1f} ms): braking"
+            )
+        known = ~self.missing
+        np.maximum(self._c, self.c_max, out=self._c, where=known)
 
     def _row_missing(self, i: int) -> None:
         self.missing[i] = True

@@ -15,6 +15,11 @@ Stream handling:
   states return.
 - A counter that goes backwards is a new robot session (the driver restarted): the control
   stack is rebuilt from the config, so tasks, time and filters start afresh.
+Critical points (a cell with a ``geometry`` section whose scene has this robot): the newest
+message on ``.../geometry/critical_points`` feeds every bus-fed obstacle constraint before the
+step. In lockstep the controller first waits for the message of the state's counter (while the
+geometry process is alive), which keeps the robots of the cell in step. Old data (the
+constraint's ``max_age``) raises a ``geometry_stale`` event, fresh data again ``geometry_fresh``.
 """
 
 from __future__ import annotations
@@ -51,9 +56,12 @@ from drivers.fri.wire import (
 )
 from service.bus.heartbeat import PeerState, PeerWatch
 from service.bus.inbox import Inbox
+from service.bus.keys import cell_process
 from service.bus.presence import Presence, status_json
 from service.bus.session import close_session, open_session, undeclare
 from service.config.cell import CellConfig, Mode, RobotSetup
+from service.constraints.bus_source import BusCriticalPointSource
+from service.constraints.obstacle import ObstacleConstraint
 from service.control.build import build_controller
 from service.control.controller import Controller
 from service.nodes.diag import DiagEncoder, DiagFlags
@@ -111,6 +119,30 @@ class ControllerNode:
         self._failures_seen = 0
         self._driver = PeerState.UNKNOWN
         self.errors: list[str] = []
+        self.geometry = self._in_scene()
+        self._geometry_state = PeerState.UNKNOWN
+        self._cp_inbox: Inbox | None = None
+        self._cp_watch: PeerWatch | None = None
+        self._cp_newest: Any = None
+        self.cp_stats = DecodeStats()
+        self.cp_waits = 0
+        self._conservative: dict[str, bool] = {}
+        self.geometry_events: list[str] = []
+
+    def _in_scene(self) -> bool:
+        """True if the cell has a geometry process whose scene contains this robot."""
+        geo = self.cell.geometry
+        if geo is None:
+            return False
+        from geometry.distance import SceneConfig
+        from service.config.base import load_yaml_model
+
+        scene = load_yaml_model(geo.scene, SceneConfig)
+        return any(r.name == self.setup.entry.name for r in scene.robots)
+
+    def _bus_obstacles(self) -> list[ObstacleConstraint]:
+        return [c for c in self.ctrl.constraints
+                if isinstance(c, ObstacleConstraint) and isinstance(c.source, BusCriticalPointSource)]
 
     def _build(self) -> Controller:
         scen = self.setup.scenario
@@ -190,8 +222,22 @@ class ControllerNode:
             "active_constraints": self.active_constraints(),
             "decode": {"accepted": self.stats.accepted, "rejected": dict(self.stats.rejected)},
             "driver": self._driver.name,
+            "geometry": self._geometry_status(),
             "events": [f"{e.t:.3f} {e.kind}: {e.detail}" for e in st.events[-10:]],
             "errors": self.errors[-10:],
+        }
+
+    def _geometry_status(self) -> dict[str, Any] | None:
+        if not self.geometry:
+            return None
+        cons = self._bus_obstacles()
+        return {
+            "peer": self._geometry_state.name,
+            "waits": self.cp_waits,
+            "events": self.geometry_events[-20:],
+            "decode": {"accepted": self.cp_stats.accepted, "rejected": dict(self.cp_stats.rejected)},
+            "constraints": {c.name: {"data_age_ms": c.data_age * 1e3, "conservative": c.conservative,
+                                     "received": getattr(c.source, "received", 0)} for c in cons},
         }
 
     # ------------------------------------------------------------------ run
@@ -212,6 +258,12 @@ class ControllerNode:
         presence = Presence(session, keys.process("controller"), self.status, robot_id=self.setup.id,
                             heartbeat_period=timing.heartbeat_period)
         watch = PeerWatch(session, keys.process("driver"), timeout=timing.heartbeat_timeout)
+        if self.geometry:
+            self._cp_inbox = Inbox(session, keys.critical_points, capacity=4, keep_newest=True)
+            self._cp_watch = PeerWatch(session, cell_process(self.cell.name, "geometry"),
+                                       timeout=timing.heartbeat_timeout)
+            if self.mode == "lockstep":
+                self._wait_for_geometry(stop, presence)
         log.info("controller %s up: %s mode, solver %s, %d tasks, %d constraint rows, connecting to %s",
                  self.setup.entry.name, self.mode, self.setup.scenario.controller.solver.kind,
                  len(self.ctrl.tasks), self.ctrl.solver.n_rows, bus.connect)
@@ -231,6 +283,10 @@ class ControllerNode:
                 np.save(self.compute_path, self.compute.all())
             presence.tick()
             watch.close()
+            if self._cp_watch is not None:
+                self._cp_watch.close()
+            if self._cp_inbox is not None:
+                self._cp_inbox.close()
             presence.close()
             inbox.close()
             undeclare(cmd_pub, diag_pub)
@@ -254,6 +310,8 @@ class ControllerNode:
                 next_house = t_arr + _HOUSEKEEPING
                 presence.tick(t_arr)
                 self._driver = watch.update(t_arr)
+                if self._cp_watch is not None:
+                    self._geometry_state = self._cp_watch.update(t_arr)
             if not batch:
                 silent = t_arr - self.last_at > timing.stale_timeout
                 if silent and not self.stale and self.last_seq is not None:
@@ -269,7 +327,11 @@ class ControllerNode:
             self._resync(msg)
             if not self._use_ext:
                 msg.external_torque = self._zero_ext
+            if self._cp_inbox is not None:
+                self._feed_geometry(stop, msg)
             cmd = self.ctrl.step(msg)
+            if self._cp_inbox is not None:
+                self._geometry_events(msg)
             payload = encode_command(cmd, rid, stamp_ns=time.monotonic_ns())
             cmd_pub.put(payload)
             reply_us = (time.perf_counter() - t_arr) * 1e6
@@ -288,6 +350,83 @@ class ControllerNode:
                 self.late += 1
             if self.cycles % diag_every == 0:
                 diag_pub.put(self._encode_diag(msg, cmd, reply_us, DiagFlags(0)))
+
+    # ------------------------------------------------------------------ critical points
+
+    def _wait_for_geometry(self, stop: StopFlag, presence: Presence, timeout: float = 10.0) -> None:
+        """Lockstep: wait (bounded) until the geometry process is alive."""
+        watch = self._cp_watch
+        if watch is None:
+            return
+        end = time.perf_counter() + timeout
+        while not stop and time.perf_counter() < end:
+            now = time.perf_counter()
+            presence.tick(now)
+            if watch.update(now) == PeerState.ALIVE and watch.last_beat is not None:
+                return
+            time.sleep(0.005)
+        log.warning("lockstep: no geometry process after %.0f s; obstacle data will be old", timeout)
+
+    def _take_cp(self, sample: Any) -> None:
+        from geometry.messages import decode_critical_points
+
+        try:
+            m = decode_critical_points(sample.payload.to_bytes(), robot_id=self.setup.id)
+        except DecodeError as err:
+            self.cp_stats.reject(err)
+            if sum(self.cp_stats.rejected.values()) <= 10:
+                log.warning("critical points rejected: %s", err)
+            return
+        self.cp_stats.accepted += 1
+        if self._cp_newest is None or m.seq >= self._cp_newest.seq or m.cycle < self._cp_newest.cycle:
+            self._cp_newest = m
+
+    def _feed_geometry(self, stop: StopFlag, msg: MonitoringMessage) -> None:
+        """Take the newest critical points (lockstep: wait for those of ``msg.seq``); feed them."""
+        inbox, watch = self._cp_inbox, self._cp_watch
+        if inbox is None or watch is None:
+            return
+        while (s := inbox.poll()) is not None:
+            self._take_cp(s)
+        if self.mode == "lockstep":
+            end = time.perf_counter() + 0.5 * self.cell.timing.lockstep_timeout
+            while not stop and (self._cp_newest is None or self._cp_newest.seq < msg.seq):
+                now = time.perf_counter()
+                self._geometry_state = watch.update(now)
+                if self._geometry_state != PeerState.ALIVE or now >= end:
+                    break
+                self.cp_waits += 1
+                s = inbox.recv(min(end, now + _HOUSEKEEPING))
+                if s is not None:
+                    self._take_cp(s)
+        origin = msg.time - self.ctrl.time_of(msg) if self.ctrl.commanding else msg.time
+        m = self._cp_newest
+        for con in self._bus_obstacles():
+            src = con.source
+            if not isinstance(src, BusCriticalPointSource):  # pragma: no cover - filtered
+                continue
+            src.origin = origin
+            if m is not None and m.m == len(src.pairs) and m.seq != src.seq:
+                src.feed(m.rows, seq=m.seq, t_state=m.t_state)
+            elif m is not None and m.m != len(src.pairs):
+                self.cp_stats.reject(DecodeError("bad_dimension", f"{m.m} rows for {len(src.pairs)} pairs"))
+
+    def _geometry_events(self, msg: MonitoringMessage) -> None:
+        if not self.ctrl.commanding:
+            return
+        t = self.ctrl.time_of(msg)
+        for con in self._bus_obstacles():
+            was = self._conservative.get(con.name, False)
+            if con.conservative != was:
+                self._conservative[con.name] = con.conservative
+                self.geometry_events.append(f"{t:.3f} {'stale' if con.conservative else 'fresh'} {con.name}")
+                if con.conservative:
+                    log.warning("%s: critical points %.1f ms old: no approach", con.name, con.data_age * 1e3)
+                    detail = f"{con.name}: critical points {con.data_age * 1e3:.1f} ms old; no approach"
+                    self.ctrl.event(t, "geometry_stale", detail)
+                else:
+                    log.info("%s: critical points fresh again", con.name)
+                    self.ctrl.event(t, "geometry_fresh", f"{con.name}: critical points fresh again")
 
     def _newest_valid(self, batch: list[Any], n: int, rid: int) -> MonitoringMessage | None:
         """Decode from the newest sample back to the first valid one; count the rejected ones.

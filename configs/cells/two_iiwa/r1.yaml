@@ -1,0 +1,46 @@
+# Thesis 4.6.3, robot 1: from q0 = [0, 20, 0, -90, 0, 90, 0] deg the TCP goes to the target midway
+# between the two bases (0.35 m along +y) and back, speed limited at 0.5 m/s (eq. 4.27-4.28); it
+# avoids robot 2 with critical points from the cell's geometry process: safe distance 0.04 m,
+# relative approach speed <= 0.4 m/s. Data older than 5 ms holds the rows at their limits (no
+# approach); older than 105 ms the robot brakes.
+name: two_iiwa_r1
+description: Thesis 4.6.3 robot 1 - TCP to the common target and back, avoiding robot 2 (bus critical points)
+robot: ../../robots/iiwa14/robot.yaml
+duration: 5.0
+initial:
+  q: {deg: [0, 20, 0, -90, 0, 90, 0]}
+sim:
+  control_period: 0.001
+  physics_dt: 0.0005
+  ext_torque_filter_hz: 0.0
+controller:
+  solver: {kind: augmented}
+  stop_damping: 1.0   # fallback damping when the stack stops (the default 5 rattles joint 7 at 1 kHz)
+  tasks:
+    - kind: cartesian_position
+      name: tcp
+      frame: tcp
+      stiffness: 25.0
+      damping: 10.0
+      reference: {kind: waypoints, relative: true, points: [[0.0, 0.35, 0.0], [0.0, 0.0, 0.0]],
+                  tolerance: 0.002, max_speed: 0.5}
+    - kind: joint_posture
+      name: posture
+      impedance: iwis
+      stiffness: [20, 20, 20, 20, 10, 10, 5]
+      damping_ratio: 1.0
+    - kind: joint_damping
+      name: damping
+      damping: 5.0
+  constraints:
+    - kind: obstacle
+      name: robot2
+      source: bus
+      scene: scene.yaml
+      robot: r1
+      safe_distance: 0.04
+      approach_velocity_max: 0.4
+      braking: 4.0
+      max_age: 0.005
+      brake_after: 0.1
+      braking_fraction: 0.9

@@ -1,0 +1,290 @@
+"""The geometry process: FCL critical points of every robot of a cell, on the bus.
+
+``phri geometry <cell.yaml>`` subscribes to ``<cell>/<robot>/fri/state`` of every robot of the
+cell's collision scene (`GeometryConfig.scene`), estimates each robot's joint velocity from its
+measured positions (filtered differences, as the controller; FRI gives no velocity), places the
+link capsules with the robot's `RobotModel`, runs the `CollisionScene` and publishes, per robot,
+the critical points of its pairs on ``<cell>/<robot>/geometry/critical_points``
+(`geometry.messages`), with the sequence counter and robot time of that robot's state.
+
+Timing:
+
+- ``lockstep``: one cycle per state counter common to all robots (the drivers step together
+  because every controller of the scene waits for this cycle's message before it answers), so the
+  run is deterministic. Timestamps are robot times (the robots' clocks agree by counter).
+- ``realtime``: cycles at ``rate_hz`` on the newest states. The other robots' states are
+  placed on the controlled robot's clock by their arrival times: a row's timestamp is the robot
+  time of the oldest state it used.
+
+A robot without rows (``avoid: []``) still gets a message each cycle (the lockstep barrier).
+Liveliness, heartbeat and status as every cell process (``<cell>/geometry/...``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import queue
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drivers.fri.wire import DecodeError, DecodeStats, decode_monitoring
+from geometry.distance import CollisionScene, SceneConfig
+from geometry.messages import CriticalPointsEncoder
+from service.bus.keys import cell_process
+from service.bus.presence import Presence, status_json
+from service.bus.session import close_session, open_session, undeclare
+from service.config.base import load_yaml_model
+from service.config.cell import CellConfig, Mode, RobotSetup, load_robot_setup
+from service.control.velocity import VelocityEstimator
+from service.errors import ConfigError
+from service.model.robot_model import RobotModel
+from service.model.snapshot import ModelSnapshot
+from service.nodes.process import StopFlag, pin_cpus, set_rt_priority, set_timer_slack
+from service.nodes.stats import TimingLog
+
+log = logging.getLogger(__name__)
+
+_HOUSEKEEPING = 0.005
+
+
+@dataclass(slots=True)
+class _RobotState:
+    setup: RobotSetup
+    model: RobotModel
+    velocity: VelocityEstimator
+    encoder: CriticalPointsEncoder
+    publisher: Any = None
+    seq: int = -1
+    t: float = -math.inf  # robot time of the newest state [s]
+    arrival: float = -math.inf  # perf_counter at its arrival [s]
+    fresh: bool = False  # a state newer than the last cycle arrived
+    published: int = 0
+    snap: ModelSnapshot | None = None
+    q: Any = field(default=None)
+
+
+def load_scene(cell: CellConfig) -> CollisionScene:
+    """Load and build the cell's collision scene; its robots must be robots of the cell.
+
+    Raises:
+        ConfigError: No geometry section, a bad scene file, or unknown robot names.
+    """
+    if cell.geometry is None:
+        raise ConfigError(f"cell {cell.name!r}: no geometry section")
+    scene = load_yaml_model(cell.geometry.scene, SceneConfig).build()
+    names = [r.name for r in cell.robots]
+    unknown = sorted(set(scene.robots) - set(names))
+    if unknown:
+        raise ConfigError(f"{cell.geometry.scene}: robots {unknown} are not robots of the cell {names}")
+    return scene
+
+
+class GeometryNode:
+    """The geometry process of one cell.
+
+    Args:
+        cell: The cell (with a ``geometry`` section).
+        mode: Timing mode (default: the cell's).
+        summary: Write the final status (JSON) here on exit.
+        compute_log: Write every cycle's compute time [µs] (``.npy``) here on exit.
+    """
+
+    def __init__(self, cell: CellConfig, *, mode: Mode | None = None, summary: Path | None = None,
+                 compute_log: Path | None = None) -> None:
+        if cell.geometry is None:
+            raise ConfigError(f"cell {cell.name!r}: no geometry section")
+        self.cell = cell
+        self.cfg = cell.geometry
+        self.mode: Mode = mode or cell.timing.mode
+        self.summary_path = summary
+        self.compute_path = compute_log
+        self.scene = load_scene(cell)
+        self.stats = DecodeStats()
+        self.compute = TimingLog(keep_all=compute_log is not None)
+        self.robots: dict[str, _RobotState] = {}
+        for name in self.scene.robots:
+            setup = load_robot_setup(cell, name)
+            model = RobotModel(setup.robot, frames=self.scene.frames(name))
+            vel = VelocityEstimator(model.nv, setup.dt, self.cfg.velocity_filter_hz)
+            enc = CriticalPointsEncoder(setup.id, len(self.scene.pair_names(name)))
+            self.robots[name] = _RobotState(setup, model, vel, enc)
+        self._by_key = {rs.setup.keys.state: name for name, rs in self.robots.items()}
+        self.cycles = 0
+        self.skipped = 0
+        self.last_seq = -1
+        self._compute_max = 0.0
+        self._states: dict[str, ModelSnapshot] = {}
+        self.errors: list[str] = []
+        self._queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+
+    # ------------------------------------------------------------------ status
+
+    def status(self) -> dict[str, Any]:
+        """The status answered on ``<cell>/geometry/status``."""
+        return {
+            "role": "geometry",
+            "pid": os.getpid(),
+            "mode": self.mode,
+            "rate_hz": self.cfg.rate_hz,
+            "cycles": self.cycles,
+            "pairs": self.scene.pair_count,
+            "near_pairs": self.scene.near_count,
+            "compute_us": self.compute.summary(),
+            "robots": {n: {"seq": rs.seq, "t": rs.t, "rows": rs.encoder.m, "published": rs.published}
+                       for n, rs in self.robots.items()},
+            "decode": {"accepted": self.stats.accepted, "rejected": dict(self.stats.rejected)},
+            "errors": self.errors[-10:],
+        }
+
+    # ------------------------------------------------------------------ run
+
+    def run(self, stop: StopFlag) -> int:
+        """Run until stopped; returns the exit code (0 ok)."""
+        set_timer_slack()
+        pin_cpus(self.cfg.process.cpu)
+        set_rt_priority(self.cfg.process.rt_priority)
+        self._warm_up()
+        timing = self.cell.timing
+        session = open_session(self.cell.geometry_bus())
+        subs = []
+        for name, rs in self.robots.items():
+            key = rs.setup.keys.state
+            subs.append(session.declare_subscriber(key, self._on_state(name)))
+            rs.publisher = session.declare_publisher(rs.setup.keys.critical_points, express=True)
+        presence = Presence(session, cell_process(self.cell.name, "geometry"), self.status,
+                            heartbeat_period=timing.heartbeat_period)
+        log.info("geometry up: %s mode, %d robots, %d pairs, rate %.0f Hz", self.mode, len(self.robots),
+                 self.scene.pair_count, self.cfg.rate_hz)
+        code = 0
+        try:
+            self._loop(stop, presence)
+        except Exception as exc:
+            self.errors.append(f"{type(exc).__name__}: {exc}")
+            log.exception("geometry loop failed")
+            code = 1
+        finally:
+            if self.summary_path is not None:
+                self.summary_path.parent.mkdir(parents=True, exist_ok=True)
+                self.summary_path.write_text(status_json(self.status()), encoding="utf-8")
+            if self.compute_path is not None:
+                self.compute_path.parent.mkdir(parents=True, exist_ok=True)
+                np.save(self.compute_path, self.compute.all())
+            presence.tick()
+            presence.close()
+            undeclare(*subs, *(rs.publisher for rs in self.robots.values()))
+            close_session(session)
+            log.info("geometry stopped (%s) after %d cycles", stop.name or "done", self.cycles)
+        return code
+
+    def _on_state(self, name: str) -> Any:
+        put = self._queue.put
+
+        def callback(sample: Any) -> None:  # Zenoh's thread: only hand the bytes over
+            put((name, sample.payload.to_bytes()))
+
+        return callback
+
+    def _warm_up(self, cycles: int = 20) -> None:
+        """A few cycles at the scenarios' initial postures (first calls are slow)."""
+        for _ in range(cycles):
+            states = {}
+            for name, rs in self.robots.items():
+                q = np.array(rs.setup.scenario.initial.q, dtype=float)
+                states[name] = rs.model.update(q, np.zeros(rs.model.nv), 0.0)
+            self.scene.update(states)
+            for name in self.robots:
+                self.scene.critical_points(name)
+
+    def _take(self, name: str, data: bytes, now: float) -> None:
+        rs = self.robots[name]
+        try:
+            msg = decode_monitoring(data, n=rs.model.nv, robot_id=rs.setup.id)
+        except DecodeError as err:
+            self.stats.reject(err)
+            if sum(self.stats.rejected.values()) <= 10:
+                log.warning("state of %s rejected: %s", name, err)
+            return
+        self.stats.accepted += 1
+        if msg.seq == rs.seq:
+            return  # a lockstep re-send
+        q = msg.measured_position
+        if rs.seq < 0 or msg.seq < rs.seq or msg.seq > rs.seq + 1:
+            gap = msg.seq - rs.seq - 1
+            if rs.seq >= 0 and msg.seq > rs.seq:
+                self.skipped += gap
+            if rs.seq < 0 or msg.seq < rs.seq or gap * rs.setup.dt > self.cell.timing.stale_timeout:
+                rs.velocity.reset(q)
+            else:
+                rs.velocity.reset(q, rs.velocity.value.copy())
+        else:
+            rs.velocity.update(q)
+        rs.q = q
+        rs.seq = msg.seq
+        rs.t = msg.time
+        rs.arrival = now
+        rs.fresh = True
+
+    def _loop(self, stop: StopFlag, presence: Presence) -> None:
+        lockstep = self.mode == "lockstep"
+        period = 1.0 / self.cfg.rate_hz
+        next_cycle = 0.0
+        next_house = 0.0
+        robots = list(self.robots.values())
+        while not stop:
+            now = time.perf_counter()
+            wait = _HOUSEKEEPING if lockstep else max(0.0, min(_HOUSEKEEPING, next_cycle - now))
+            try:
+                item: tuple[str, bytes] | None = self._queue.get(timeout=wait)
+            except queue.Empty:
+                item = None
+            now = time.perf_counter()
+            while item is not None:
+                self._take(item[0], item[1], now)
+                try:
+                    item = self._queue.get_nowait()
+                except queue.Empty:
+                    item = None
+            if now >= next_house:
+                next_house = now + _HOUSEKEEPING
+                presence.tick(now)
+            if any(rs.seq < 0 for rs in robots):
+                continue
+            if lockstep:
+                seq = robots[0].seq
+                if seq == self.last_seq or any(rs.seq != seq for rs in robots):
+                    continue
+            else:
+                if now < next_cycle or not any(rs.fresh for rs in robots):
+                    continue
+                next_cycle = max(next_cycle + period, now - period)
+            self._cycle(lockstep)
+
+    def _cycle(self, lockstep: bool) -> None:
+        t0 = time.perf_counter()
+        states = self._states
+        for name, rs in self.robots.items():
+            t = rs.t if lockstep else rs.arrival
+            states[name] = rs.model.update(rs.q, rs.velocity.value, t)
+            rs.fresh = False
+        self.scene.update(states)
+        points = {name: self.scene.critical_points(name) for name in self.robots}
+        compute_us = (time.perf_counter() - t0) * 1e6
+        self.compute.add(compute_us)
+        self.cycles += 1
+        self.last_seq = next(iter(self.robots.values())).seq
+        near = self.scene.near_count
+        rejected = sum(self.stats.rejected.values())
+        stamp = time.monotonic_ns()
+        for name, rs in self.robots.items():
+            shift = 0.0 if lockstep else rs.t - rs.arrival
+            payload = rs.encoder.encode(points[name], seq=rs.seq, stamp_ns=stamp, cycle=self.cycles,
+                                        t_state=rs.t, time_shift=shift, compute_us=compute_us,
+                                        near=near, rejected=rejected)
+            rs.publisher.put(payload)
+            rs.published += 1
