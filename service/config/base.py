@@ -9,10 +9,10 @@ from __future__ import annotations
 import math
 import re
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any, Self, TypeVar
 
 import yaml
-from pydantic import BaseModel, BeforeValidator, ConfigDict, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, ValidationError, model_validator
 
 from service.errors import ConfigError
 
@@ -20,9 +20,31 @@ M = TypeVar("M", bound=BaseModel)
 
 
 class StrictModel(BaseModel):
-    """Base of every configuration model: unknown keys are errors, instances are frozen."""
+    """Base of every configuration model: unknown keys are errors, instances are frozen.
+
+    No number anywhere in a model may be NaN (inf stays possible where a field allows it, e.g.
+    "no limit").
+    """
 
     model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+    @model_validator(mode="after")
+    def _no_nan(self) -> Self:
+        for name in type(self).model_fields:
+            if _has_nan(getattr(self, name)):
+                raise ValueError(f"{name}: NaN is not a valid value")
+        return self
+
+
+def _has_nan(value: Any) -> bool:
+    """True if ``value`` is NaN or a (nested) list/tuple/dict holding a NaN."""
+    if isinstance(value, float):
+        return math.isnan(value)
+    if isinstance(value, list | tuple):
+        return any(_has_nan(v) for v in value)
+    if isinstance(value, dict):
+        return any(_has_nan(v) for v in value.values())
+    return False
 
 
 def _to_radians(value: Any) -> Any:
@@ -30,9 +52,12 @@ def _to_radians(value: Any) -> Any:
     if isinstance(value, dict):
         if set(value) == {"deg"}:
             inner = value["deg"]
-            if isinstance(inner, list):
-                return [math.radians(float(v)) for v in inner]
-            return math.radians(float(inner))
+            try:
+                if isinstance(inner, list):
+                    return [math.radians(float(v)) for v in inner]
+                return math.radians(float(inner))
+            except (TypeError, ValueError):
+                raise ValueError(f"deg: expected a number or a list of numbers, got {inner!r}") from None
         if set(value) == {"rad"}:
             return value["rad"]
         raise ValueError(
