@@ -21,7 +21,11 @@ Timing modes:
 The session is started the way a robot application would: the driver connects the FRI session
 at start (and again when a client answers an IDLE robot), and with ``auto_command`` requests
 the TORQUE overlay when the session is MONITORING_READY, after acknowledging a finished safety
-stop. Ground-truth layout (little endian) after the common 32-byte header (type TRUTH, n joints,
+stop. The session is bound to the first client that commands it (the Zenoh session id each
+controller attaches to its commands): commands of any other client are counted
+(``foreign_commands``) and ignored until the session ends.
+
+Ground-truth layout (little endian) after the common 32-byte header (type TRUTH, n joints,
 sequence = cycle, stamp = robot time [ns])::
 
     size      field
@@ -156,6 +160,9 @@ class DriverCounters:
         resyncs: Realtime: clock re-synchronisations after long overruns.
         connects: FRI session (re)connections.
         recoveries: Safety stops acknowledged to start a new session.
+        foreign_commands: Valid commands from a client other than the one the FRI session is
+            bound to (ignored: never handed to the robot).
+        bindings: Times the FRI session was bound to a client.
     """
 
     cycles: int = 0
@@ -168,6 +175,8 @@ class DriverCounters:
     resyncs: int = 0
     connects: int = 0
     recoveries: int = 0
+    foreign_commands: int = 0
+    bindings: int = 0
     errors: list[str] = field(default_factory=list)
 
 
@@ -217,6 +226,8 @@ class DriverNode:
         self._got = False
         self._latency_us = 0.0
         self._recording = False
+        self._client: bytes | None = None
+        self._bound_state = SessionState.IDLE
 
     # ------------------------------------------------------------------ status
 
@@ -246,6 +257,9 @@ class DriverNode:
             "resent": c.resent,
             "connects": c.connects,
             "recoveries": c.recoveries,
+            "foreign_commands": c.foreign_commands,
+            "bindings": c.bindings,
+            "client": None if self._client is None else self._client.decode(errors="replace"),
             "latency_us": self.latency.summary(),
             "quality_cycles": {q.name: self.quality_cycles[q] for q in ConnectionQuality},
             "session_cycles": {st.name: self.session_cycles[st] for st in SessionState},
@@ -365,6 +379,7 @@ class DriverNode:
                 c.connects += 1
             self._client_seen = False
             msg = robot.monitoring()
+            self._unbind_on_session_end(msg.session_state)
             self._last_msg = msg
             if auto and msg.session_state == SessionState.MONITORING_READY:
                 if robot.safety_state != SafetyState.NORMAL and robot.clear_stop():
@@ -429,6 +444,8 @@ class DriverNode:
                 log.warning("command rejected: %s", err)
             return False
         self.stats.accepted += 1
+        if not self._bound_to(sample):
+            return False
         self._client_seen = True
         if cmd.seq == msg.seq:
             latency = t_arr - t_pub
@@ -442,6 +459,36 @@ class DriverNode:
             self.counters.stale_replies += 1
         self.robot.command(cmd, latency=math.inf)  # a reply for another cycle: late / rejected
         return False
+
+    def _bound_to(self, sample: Any) -> bool:
+        """FRI client binding: the first client that commands a session owns it until it ends.
+
+        The client is the Zenoh session id the controller attaches to every command. Commands
+        of any other client are counted and ignored (never reach the robot).
+        """
+        att = sample.attachment
+        client = b"" if att is None else att.to_bytes()
+        if self._client is None:
+            self._client = client
+            self.counters.bindings += 1
+            log.info("FRI session bound to client %s", client.decode(errors="replace") or "(anonymous)")
+            return True
+        if client == self._client:
+            return True
+        self.counters.foreign_commands += 1
+        if self.counters.foreign_commands <= 10:
+            log.warning("command from client %s ignored: the FRI session is bound to %s",
+                        client.decode(errors="replace") or "(anonymous)",
+                        self._client.decode(errors="replace"))
+        return False
+
+    def _unbind_on_session_end(self, state: SessionState) -> None:
+        """Release the client binding when the session falls back to MONITORING_WAIT or IDLE."""
+        ended = state <= SessionState.MONITORING_WAIT < self._bound_state
+        if self._client is not None and (ended or state == SessionState.IDLE):
+            log.info("FRI session ended (%s): client binding released", state.name)
+            self._client = None
+        self._bound_state = state
 
     def _await(self, msg: MonitoringMessage, t_pub: float, deadline: float, inbox: Inbox) -> bool:
         """Realtime: take commands until the one for ``msg`` or the deadline."""

@@ -12,6 +12,7 @@ import re
 import zenoh
 from pydantic import Field, field_validator
 
+from service.bus.security import AclRule, AuthConfig, access_control
 from service.config.base import StrictModel
 from service.errors import PhriError
 
@@ -33,6 +34,9 @@ class BusConfig(StrictModel):
         retry_min_ms: First reconnection period [ms].
         retry_max_ms: Largest reconnection period [ms] (the period doubles up to it).
         lowlatency: Zenoh's low-latency transport (no fragmentation; every peer must agree).
+        auth: User/password authentication of this process (None: none; `service.bus.security`).
+        acl: Access-control rules this process enforces on what it receives (empty: none).
+        known_users: Every user of the credentials file (the rules deny the non-owners among them).
     """
 
     listen: list[str] = Field(default_factory=list)
@@ -41,6 +45,14 @@ class BusConfig(StrictModel):
     retry_min_ms: int = Field(default=100, gt=0)
     retry_max_ms: int = Field(default=500, gt=0)
     lowlatency: bool = False
+    auth: AuthConfig | None = None
+    acl: list[AclRule] = Field(default_factory=list)
+    known_users: list[str] = Field(default_factory=list)
+
+    @property
+    def secure(self) -> bool:
+        """Authentication is on."""
+        return self.auth is not None
 
     @field_validator("listen", "connect")
     @classmethod
@@ -76,6 +88,11 @@ def zenoh_config(cfg: BusConfig) -> zenoh.Config:
     ]
     if cfg.lowlatency:
         entries.append(("transport/unicast/qos/enabled", False))
+    if cfg.auth is not None:
+        entries.append(("transport/auth/usrpwd", {"user": cfg.auth.user, "password": cfg.auth.password,
+                                                   "dictionary_file": str(cfg.auth.dictionary_file)}))
+    if cfg.acl:
+        entries.append(("access_control", access_control(cfg.acl, cfg.known_users)))
     for key, value in entries:
         c.insert_json5(key, json.dumps(value))
     return c
@@ -90,8 +107,9 @@ def open_session(cfg: BusConfig) -> zenoh.Session:
     try:
         return zenoh.open(zenoh_config(cfg))
     except zenoh.ZError as exc:
+        who = f", as {cfg.auth.user!r}" if cfg.auth is not None else ""
         raise BusError(
-            f"cannot open the Zenoh session (listen {cfg.listen}, connect {cfg.connect}): {exc}"
+            f"cannot open the Zenoh session (listen {cfg.listen}, connect {cfg.connect}{who}): {exc}"
         ) from exc
 
 
