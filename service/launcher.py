@@ -25,12 +25,24 @@ from pathlib import Path
 from typing import IO, Any
 
 from service.config.cell import CellConfig, load_cell, load_robot_setup
+from service.errors import ConfigError
 from service.nodes.process import StopFlag
 
 log = logging.getLogger(__name__)
 
 STOP_ORDER = ("controller", "geometry", "driver", "monitor")
 """Roles in the order ``phri up`` stops them."""
+
+
+def _cell(args: argparse.Namespace) -> CellConfig:
+    """The cell of ``args.cell`` with ``--secure`` / ``--insecure`` applied."""
+    cell = load_cell(args.cell)
+    if getattr(args, "insecure", False):
+        log.warning("INSECURE: bus authentication and access control are off (--insecure); development only")
+        return cell.with_security("off")
+    if getattr(args, "secure", False):
+        return cell.with_security("on")
+    return cell
 
 
 # ---------------------------------------------------------------------- single processes
@@ -40,7 +52,7 @@ def _cmd_driver(args: argparse.Namespace) -> int:
     stop = StopFlag()
     from drivers.mujoco_fri_node import DriverNode
 
-    cell = load_cell(args.cell)
+    cell = _cell(args)
     setup = load_robot_setup(cell, args.robot)
     cycles = args.cycles
     if cycles is None and args.duration is not None:
@@ -54,7 +66,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     stop = StopFlag()
     from service.nodes.controller_node import ControllerNode
 
-    cell = load_cell(args.cell)
+    cell = _cell(args)
     setup = load_robot_setup(cell, args.robot)
     node = ControllerNode(cell, setup, mode=args.mode, summary=args.summary, compute_log=args.compute_log)
     return node.run(stop)
@@ -64,7 +76,7 @@ def _cmd_geometry(args: argparse.Namespace) -> int:
     stop = StopFlag()
     from geometry.node import GeometryNode
 
-    cell = load_cell(args.cell)
+    cell = _cell(args)
     node = GeometryNode(cell, mode=args.mode, summary=args.summary, compute_log=args.compute_log)
     return node.run(stop)
 
@@ -73,7 +85,7 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
     stop = StopFlag()
     from service.monitor.monitor import MonitorNode
 
-    cell = load_cell(args.cell)
+    cell = _cell(args)
     output = cell.monitor.output
     if args.rrd is not None:
         output = "rrd"
@@ -113,17 +125,21 @@ class Launcher:
         monitor: Start the monitor (default: the cell's ``monitor.enabled``).
         max_restarts: Restarts allowed per child before the launcher gives up.
         stop_timeout: Seconds a child gets to stop after SIGTERM before SIGKILL.
+        security: ``on`` / ``off``: pass ``--secure`` / ``--insecure`` to every child (None: the
+            children follow the cell's ``security.mode``).
     """
 
     def __init__(self, cell_path: Path, cell: CellConfig, *, mode: str | None = None,
                  duration: float | None = None, monitor: bool | None = None, max_restarts: int = 3,
-                 stop_timeout: float = 5.0) -> None:
+                 stop_timeout: float = 5.0, security: str | None = None) -> None:
         self.cell = cell
         self.max_restarts = max_restarts
         self.stop_timeout = stop_timeout
         self.duration = duration if duration is not None else cell.duration
         base = [sys.executable, "-m", "service.cli"]
         common = [] if mode is None else ["--mode", mode]
+        sec = {"on": ["--secure"], "off": ["--insecure"], None: []}[security]
+        common += sec
         self.children: list[Child] = []
         for r in cell.robots:
             drv = [*base, "driver", str(cell_path), "--robot", r.name, *common]
@@ -136,7 +152,7 @@ class Launcher:
             self.children.append(Child(f"{r.name}.controller", "controller",
                                        [*base, "controller", str(cell_path), "--robot", r.name, *common]))
         if cell.monitor.enabled if monitor is None else monitor:
-            self.children.append(Child("monitor", "monitor", [*base, "monitor", str(cell_path)]))
+            self.children.append(Child("monitor", "monitor", [*base, "monitor", str(cell_path), *sec]))
 
     def _spawn(self, child: Child) -> None:
         out: IO[bytes] | None = None
@@ -232,8 +248,9 @@ def _cmd_up(args: argparse.Namespace) -> int:
     cell = load_cell(args.cell)
     for r in cell.robots:
         load_robot_setup(cell, r.name)  # every scenario valid before anything starts
+    security = _up_security(cell, insecure=args.insecure)
     launcher = Launcher(args.cell, cell, mode=args.mode, duration=args.duration,
-                        monitor=False if args.no_monitor else None)
+                        monitor=False if args.no_monitor else None, security=security)
     launcher.start()
     try:
         code = launcher.watch(stop)
@@ -243,6 +260,41 @@ def _cmd_up(args: argparse.Namespace) -> int:
     if bad and code == 0:
         log.warning("children exited with %s", bad)
     return code
+
+
+def _up_security(cell: CellConfig, *, insecure: bool) -> str:
+    """``phri up``'s security: ``on`` (credentials created when absent) unless ``--insecure``."""
+    from service.bus.security import write_credentials
+
+    if insecure:
+        msg = ("INSECURE: phri up --insecure: no bus authentication, no access control; any process "
+               "that reaches the endpoints can command the robots. Development only.")
+        print(f"phri: warning: {msg}", file=sys.stderr)
+        log.warning(msg)
+        return "off"
+    if cell.security.mode == "off":
+        raise ConfigError(f"cell {cell.name!r}: security.mode is 'off': phri up runs secure; "
+                          "pass --insecure to run without security")
+    path = cell.security.credentials
+    if write_credentials(path, cell.identities()):
+        log.info("created the cell's credentials %s (mode 0600)", path)
+    return "on"
+
+
+def _cmd_credentials(args: argparse.Namespace) -> int:
+    from service.bus.security import read_credentials, write_credentials
+
+    cell = load_cell(args.cell)
+    path = cell.security.credentials
+    if write_credentials(path, cell.identities(), force=args.force):
+        print(f"wrote {path} (users: {', '.join(cell.identities())})")
+        return 0
+    missing = sorted(set(cell.identities()) - set(read_credentials(path)))
+    if missing:
+        print(f"{path} exists but lacks {missing}: run with --force to replace it", file=sys.stderr)
+        return 1
+    print(f"{path} exists (use --force to replace it)")
+    return 0
 
 
 # ---------------------------------------------------------------------- phri status
@@ -305,7 +357,7 @@ def _fmt(status: dict[str, Any]) -> str:
 
 
 def _cmd_status(args: argparse.Namespace) -> int:
-    cell = load_cell(args.cell)
+    cell = _cell(args)
     st = cell_status(cell, timeout=args.timeout)
     if args.json:
         print(json.dumps(st, indent=2, default=str))
@@ -327,6 +379,13 @@ def _cmd_status(args: argparse.Namespace) -> int:
 def add_cell_commands(sub: Any) -> None:
     """Register ``driver``, ``controller``, ``monitor``, ``up`` and ``status`` on ``sub``."""
     modes = ("realtime", "lockstep")
+
+    def security_flags(parser: Any) -> None:
+        grp = parser.add_mutually_exclusive_group()
+        grp.add_argument("--secure", action="store_true",
+                         help="authenticate and enforce access control (needs the credentials file)")
+        grp.add_argument("--insecure", action="store_true", help="no bus security (development only)")
+
     d = sub.add_parser("driver", help="run a robot's driver process (MuJoCo FRI robot on the bus)")
     d.add_argument("cell", type=Path)
     d.add_argument("--robot", help="robot name (default: the only robot)")
@@ -336,6 +395,7 @@ def add_cell_commands(sub: Any) -> None:
     d.add_argument("--record", type=Path, help="write series.npz of the run here (needs a bound)")
     d.add_argument("--latency-log", type=Path, help="write every reply latency [µs] (.npy) here")
     d.add_argument("--summary", type=Path, help="write the final status (JSON) here")
+    security_flags(d)
     d.set_defaults(func=_cmd_driver)
     c = sub.add_parser("controller", help="run a robot's controller process")
     c.add_argument("cell", type=Path)
@@ -343,12 +403,14 @@ def add_cell_commands(sub: Any) -> None:
     c.add_argument("--mode", choices=modes, help="timing mode (default: the cell's)")
     c.add_argument("--summary", type=Path, help="write the final status (JSON) here")
     c.add_argument("--compute-log", type=Path, help="write every cycle's compute time [µs] (.npy) here")
+    security_flags(c)
     c.set_defaults(func=_cmd_controller)
     g = sub.add_parser("geometry", help="run the cell's geometry (FCL critical points) process")
     g.add_argument("cell", type=Path)
     g.add_argument("--mode", choices=modes, help="timing mode (default: the cell's)")
     g.add_argument("--summary", type=Path, help="write the final status (JSON) here")
     g.add_argument("--compute-log", type=Path, help="write every cycle's compute time [µs] (.npy) here")
+    security_flags(g)
     g.set_defaults(func=_cmd_geometry)
     m = sub.add_parser("monitor", help="run the Rerun monitor of a cell")
     m.add_argument("cell", type=Path)
@@ -356,15 +418,23 @@ def add_cell_commands(sub: Any) -> None:
     out.add_argument("--rrd", type=Path, help="write a recording file")
     out.add_argument("--spawn", action="store_true", help="spawn a viewer")
     out.add_argument("--connect", metavar="URL", help="stream to a running viewer")
+    security_flags(m)
     m.set_defaults(func=_cmd_monitor)
     u = sub.add_parser("up", help="start a whole cell; Ctrl-C stops it cleanly")
     u.add_argument("cell", type=Path)
     u.add_argument("--mode", choices=modes, help="timing mode (default: the cell's)")
     u.add_argument("--duration", type=float, help="stop after this many seconds of commanding")
     u.add_argument("--no-monitor", action="store_true", help="do not start the monitor")
+    u.add_argument("--insecure", action="store_true",
+                   help="development only: no bus authentication or access control (prints a warning)")
     u.set_defaults(func=_cmd_up)
     s = sub.add_parser("status", help="ask every process of a cell for its status")
     s.add_argument("cell", type=Path)
     s.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for answers")
     s.add_argument("--json", action="store_true", help="print JSON")
+    security_flags(s)
     s.set_defaults(func=_cmd_status)
+    k = sub.add_parser("credentials", help="create the cell's bus credentials file (user:password lines)")
+    k.add_argument("cell", type=Path)
+    k.add_argument("--force", action="store_true", help="replace an existing file (new passwords)")
+    k.set_defaults(func=_cmd_credentials)

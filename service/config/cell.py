@@ -237,6 +237,7 @@ class CellConfig(StrictModel):
         duration: Run this long [s] after the first commanding cycle, then stop (None: until
             stopped).
         log_dir: Folder for the children's log files under ``phri up`` (None: inherit stderr).
+        security: Bus authentication and access control.
     """
 
     name: str = Field(default="cell", pattern=NAME.pattern)
@@ -247,6 +248,15 @@ class CellConfig(StrictModel):
     geometry: GeometryConfig | None = None
     duration: float | None = Field(default=None, gt=0)
     log_dir: Path | None = None
+    security: SecurityConfig = Field(default_factory=SecurityConfig)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _security_section(cls, data: Any) -> Any:
+        # validate an absent section too, so its default credentials path resolves against the file
+        if isinstance(data, dict) and "security" not in data:
+            return {**data, "security": {}}
+        return data
 
     @model_validator(mode="after")
     def _consistent(self) -> CellConfig:
@@ -304,27 +314,60 @@ class CellConfig(StrictModel):
         """Key expressions of ``robot``."""
         return RobotKeys(self.name, robot.name)
 
-    def _bus(self, proc: ProcessConfig, derived: list[str]) -> BusConfig:
+    def _bus(self, proc: ProcessConfig, derived: list[str], identity: str | None = None) -> BusConfig:
         connect = proc.connect if proc.connect is not None else derived
-        return self.bus.model_copy(update={"listen": list(proc.listen), "connect": list(connect)})
+        bus = self.bus.model_copy(update={"listen": list(proc.listen), "connect": list(connect)})
+        return bus if identity is None else self.secure_bus(bus, identity)
+
+    @property
+    def secure(self) -> bool:
+        """The processes authenticate and enforce access control (see `SecurityConfig.mode`)."""
+        sec = self.security
+        return sec.mode == "on" or (sec.mode == "auto" and sec.credentials.is_file())
+
+    def with_security(self, mode: Literal["auto", "on", "off"]) -> CellConfig:
+        """A copy of the cell with ``security.mode`` set (e.g. from ``--secure`` / ``--insecure``)."""
+        return self.model_copy(update={"security": self.security.model_copy(update={"mode": mode})})
+
+    def secure_bus(self, bus: BusConfig, identity: str) -> BusConfig:
+        """``bus`` with the authentication of ``identity`` and the cell's access-control rules.
+
+        Unchanged when the cell is not `secure`.
+
+        Raises:
+            ConfigError: The credentials file is missing or has no entry for ``identity``.
+        """
+        if not self.secure:
+            return bus
+        from service.bus.security import acl_rules, auth_for
+
+        auth, users = auth_for(self.security.credentials, identity)
+        rules = acl_rules(self.name, [r.name for r in self.robots])
+        return bus.model_copy(update={"auth": auth, "acl": rules, "known_users": users})
+
+    def identities(self) -> list[str]:
+        """Every bus identity of the cell (the users of its credentials file)."""
+        from service.bus.security import identities
+
+        return identities([r.name for r in self.robots])
 
     def driver_bus(self, robot: RobotEntry) -> BusConfig:
         """Bus settings of ``robot``'s driver (connects to nothing by default)."""
-        return self._bus(robot.driver, [])
+        return self._bus(robot.driver, [], f"{robot.name}.driver")
 
     def controller_bus(self, robot: RobotEntry) -> BusConfig:
         """Bus settings of ``robot``'s controller (connects to its driver, and the geometry process)."""
         derived = list(robot.driver.listen)
         if self.geometry is not None:
             derived += self.geometry.process.listen
-        return self._bus(robot.controller, derived)
+        return self._bus(robot.controller, derived, f"{robot.name}.controller")
 
     def geometry_bus(self) -> BusConfig:
         """Bus settings of the geometry process (connects to every driver by default)."""
         if self.geometry is None:
             raise ConfigError(f"cell {self.name!r} has no geometry section")
         drivers = [ep for r in self.robots for ep in r.driver.listen]
-        return self._bus(self.geometry.process, drivers)
+        return self._bus(self.geometry.process, drivers, "geometry")
 
     def every_listen(self, *, skip_monitor: bool = False) -> list[str]:
         """Every listen endpoint of the cell's processes."""
@@ -337,11 +380,12 @@ class CellConfig(StrictModel):
 
     def monitor_bus(self) -> BusConfig:
         """Bus settings of the monitor (connects to every robot process by default)."""
-        return self._bus(self.monitor.process, self.every_listen(skip_monitor=True))
+        return self._bus(self.monitor.process, self.every_listen(skip_monitor=True), "monitor")
 
-    def client_bus(self) -> BusConfig:
+    def client_bus(self, identity: str = "status") -> BusConfig:
         """Bus settings of a short-lived client such as ``phri status`` (listens on nothing)."""
-        return self.bus.model_copy(update={"listen": [], "connect": self.every_listen()})
+        return self.secure_bus(self.bus.model_copy(update={"listen": [], "connect": self.every_listen()}),
+                               identity)
 
 
 def load_cell(path: Path | str) -> CellConfig:

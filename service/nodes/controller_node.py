@@ -15,6 +15,9 @@ Stream handling:
   states return.
 - A counter that goes backwards is a new robot session (the driver restarted): the control
   stack is rebuilt from the config, so tasks, time and filters start afresh.
+- Every command carries the controller's Zenoh session id as its attachment: the driver binds
+  the FRI session to the first client that commands it and ignores every other.
+
 Critical points (a cell with a ``geometry`` section whose scene has this robot): the newest
 message on ``.../geometry/critical_points`` feeds every bus-fed obstacle constraint before the
 step. In lockstep the controller first waits for the message of the state's counter (while the
@@ -119,6 +122,8 @@ class ControllerNode:
         self._failures_seen = 0
         self._driver = PeerState.UNKNOWN
         self.errors: list[str] = []
+        self.client_id = b""
+        """Zenoh session id of this controller, the attachment of every command (FRI client binding)."""
         self.geometry = self._in_scene()
         self._geometry_state = PeerState.UNKNOWN
         self._cp_inbox: Inbox | None = None
@@ -254,6 +259,7 @@ class ControllerNode:
         session = open_session(bus)
         inbox = Inbox(session, keys.state, capacity=8, keep_newest=True)
         cmd_pub = session.declare_publisher(keys.command, express=True)
+        self.client_id = str(session.info.zid()).encode()  # the driver binds its FRI session to it
         diag_pub = session.declare_publisher(keys.diag)
         presence = Presence(session, keys.process("controller"), self.status, robot_id=self.setup.id,
                             heartbeat_period=timing.heartbeat_period)
@@ -322,7 +328,7 @@ class ControllerNode:
                 continue
             if msg.seq == self.last_seq and self._last_cmd is not None:
                 self.duplicates += 1
-                cmd_pub.put(self._last_cmd)
+                cmd_pub.put(self._last_cmd, attachment=self.client_id)
                 continue
             self._resync(msg)
             if not self._use_ext:
@@ -333,7 +339,7 @@ class ControllerNode:
             if self._cp_inbox is not None:
                 self._geometry_events(msg)
             payload = encode_command(cmd, rid, stamp_ns=time.monotonic_ns())
-            cmd_pub.put(payload)
+            cmd_pub.put(payload, attachment=self.client_id)
             reply_us = (time.perf_counter() - t_arr) * 1e6
             self._last_cmd = payload
             self._last_msg = msg
