@@ -89,7 +89,7 @@ def _diag() -> bytes:
 
 
 def codecs() -> list[Codec]:
-    """Every message type on the bus (critical points too when that codec exists)."""
+    """Every message type on the bus."""
     from drivers.fri.wire import _MON_FIXED, decode_command, decode_monitoring
     from drivers.mujoco_fri_node import _TRUTH_FIXED, decode_truth
     from service.bus.heartbeat import HEARTBEAT_SIZE, decode_heartbeat, encode_heartbeat
@@ -119,22 +119,18 @@ def codecs() -> list[Codec]:
 
 
 def _critical_points() -> list[Codec]:
-    """The geometry process's critical-points codec, if it exists yet (module and names guessed
-    from the design: ``encode_critical_points`` / ``decode_critical_points``)."""
-    import importlib
+    """The geometry process's critical-points message (3 rows, 2 valid)."""
+    from geometry.messages import _FIXED, CriticalPointsEncoder, decode_critical_points
+    from service.constraints.critical_point import CriticalPoint
 
-    for mod in ("geometry.message", "geometry.messages", "geometry.wire", "geometry.node",
-                "service.nodes.geometry_node"):
-        try:
-            m = importlib.import_module(mod)
-        except ImportError:
-            continue
-        dec = getattr(m, "decode_critical_points", None)
-        sample = getattr(m, "example_critical_points", None)
-        if dec is not None and sample is not None:
-            data = bytes(sample())
-            return [Codec("critical_points", data, dec, dec, ())]
-    return []
+    enc = CriticalPointsEncoder(RID, 3)
+    cp = CriticalPoint(frame="tcp", distance=0.2, timestamp=1.0, robot_point=np.zeros(3),
+                       obstacle_point=np.ones(3), obstacle_velocity=np.zeros(3))
+    data = enc.encode([cp, None, cp], seq=4, stamp_ns=5, cycle=6, t_state=1.0, time_shift=0.0,
+                      compute_us=10.0, near=2, rejected=0)
+    floats = (HEADER_SIZE + 16, HEADER_SIZE + 24, *range(HEADER_SIZE + _FIXED.size, len(data), 8))
+    return [Codec("critical_points", data, lambda d: decode_critical_points(d, m=3, robot_id=RID),
+                  decode_critical_points, floats)]
 
 
 BAD_FLOATS = (float("nan"), float("inf"), float("-inf"))
