@@ -21,7 +21,7 @@ from abc import abstractmethod
 from collections.abc import Sequence
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, PositiveFloat
 
 from service.config.base import StrictModel
 from service.constraints.base import Constraint
@@ -48,6 +48,15 @@ class ProjectorConfig(StrictModel):
         saturation: Options of the SJS saturation loop (used when constraints are given).
         joint_shortcut: Closed form for a last OSC task with ``J = I`` when it gives the same
             torque as the eigen-decomposition (see `ProjectorSolver._joint_shortcut_ok`).
+        torque_clip: **Baseline, not a safety feature.** The "naive torque clipping" the thesis
+            compares DCTS against (ch. 6, octagon star): the total torque (incl. ``g``), after
+            the hierarchy and SJS, is clipped per joint to ``±torque_clip`` [Nm] (one value
+            for every joint, or one per joint). Clipping ignores the hierarchy and the
+            constraints (a clipped torque no longer keeps SJS's boxes or the task priorities;
+            that is what the comparison shows); torque limits that respect them are DCTS's
+            (`service.solvers.dcts`). None (default): no clipping. When it binds, the solver
+            counts the cycle (`ProjectorSolver.clipped_cycles`) and raises an event when it
+            starts binding.
     """
 
     singularity: SingularityConfig = Field(default_factory=SingularityConfig)
@@ -57,6 +66,7 @@ class ProjectorConfig(StrictModel):
     task_singularity: dict[str, SingularityConfig] = Field(default_factory=dict)
     saturation: SaturationConfig = Field(default_factory=SaturationConfig)
     joint_shortcut: bool = True
+    torque_clip: PositiveFloat | list[PositiveFloat] | None = None
 
 
 class _Level:
@@ -168,6 +178,16 @@ class ProjectorSolver(Solver):
         self.sjs: SaturationLoop | None = (
             SaturationLoop(self, self.constraints, cfg.saturation) if self.constraints else None
         )
+        clip = cfg.torque_clip
+        if isinstance(clip, list) and len(clip) != n:
+            raise ShapeError(f"{self.name}: torque_clip has {len(clip)} values, expected 1 or nv={n}")
+        self._clip: FloatArray | None = None if clip is None else np.broadcast_to(
+            np.asarray(clip, dtype=np.float64), (n,)).copy()
+        self._unclipped = np.zeros(n)
+        self._dtau = np.zeros(n)
+        self._clip_binding = False
+        self.clipped_cycles = 0
+        """Cycles in which ``torque_clip`` changed the torque (since construction)."""
 
     @property
     def stop_latched(self) -> bool:
@@ -219,7 +239,43 @@ class ProjectorSolver(Solver):
             self._tau += snap.nu
         np.add(self._tau, snap.g, out=res.tau)
         np.add(self._acc, self._a_ext, out=res.ddq)
+        if self._clip is not None:
+            self._apply_clip(snap, t)
         return res
+
+    @property
+    def unclipped_tau(self) -> FloatArray:
+        """The last cycle's total torque before ``torque_clip`` [Nm].
+
+        A buffer; equals ``result.tau`` when the clip did not bind or is off.
+        """
+        return self._unclipped if self._clip is not None else self.result.tau
+
+    def _apply_clip(self, snap: ModelSnapshot, t: float) -> None:
+        """The ``torque_clip`` baseline: clip the total torque, correct the predicted ``q̈``."""
+        res = self.result
+        clip = self._clip
+        if clip is None:  # pragma: no cover - checked by the caller
+            return
+        tau = res.tau
+        np.copyto(self._unclipped, tau)
+        np.clip(tau, -clip, clip, out=tau)
+        d = self._dtau
+        np.subtract(tau, self._unclipped, out=d)
+        binding = bool(d.any())
+        if binding:
+            self.clipped_cycles += 1
+            # The prediction follows the torque actually sent: q̈ += M⁻¹ (τ_clipped - τ).
+            res.ddq += snap.M_inv @ d
+            if not self._clip_binding:
+                joints = np.flatnonzero(d).tolist()
+                res.diag.events.append(
+                    f"{self.name}: torque_clip binds at t = {t:.3f} s on joints "
+                    f"{[j + 1 for j in joints]} (|τ| up to {float(np.abs(self._unclipped).max()):.1f} Nm)"
+                )
+        elif self._clip_binding:
+            res.diag.events.append(f"{self.name}: torque_clip released at t = {t:.3f} s")
+        self._clip_binding = binding
 
     @abstractmethod
     def _hierarchy(self, snap: ModelSnapshot, top: bool) -> None:

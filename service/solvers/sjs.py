@@ -16,6 +16,22 @@ Generalised from joint space to any constraint space (ch. 4.1-4.2). Each cycle:
    one task above a joint task, its closed form is updated: `AugmentedProjectorSolver`).
 4. Repeat until no row is violated.
 
+**Saturation order (hysteresis).** Step 3 read literally (the largest violation first, every
+cycle afresh) chatters when the task cannot be met inside the boxes: the rows saturated first
+decide the null space left to the others, so two candidates violated by nearly the same amount
+lead to different corners of the boxes, and the state each corner produces reverses the tie in
+the next cycle. Seen in ``ch3_velocity_circle_sjs.yaml`` started at ``[0, 80, 0, -90, 0, 90, 0]°``
+(joint 2 at its position limit, joint 3 at its velocity limit, the circle out of reach): joint
+2's position row and joint 4's acceleration row were violated by 514 and 528 °/s², the saturated
+set alternated on 788 of 800 cycles and joints 4-7 flipped between ±300 °/s²
+(``tests/solvers/test_solver_sjs_chatter.py``). By default (``order: hysteretic``) a row
+saturated at the end of the previous cycle and violated again at the *same* bound is saturated
+before any other violated row, in the previous cycle's order; new rows follow by largest
+violation. Any order gives a solution inside the boxes (the loop's invariant is unchanged), and
+with no row saturated in the previous cycle the order is the thesis's. A row whose violation
+moved to its other bound is not preferred (keeping it would hold a joint on the side it just
+left). ``order: greedy`` keeps the literal order.
+
 The external torque is used only to *hold* saturated rows; the tasks never compensate it
 (App. A.3), so a person can always move the robot inside its limits.
 
@@ -67,7 +83,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from functools import partial
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from pydantic import Field
@@ -100,6 +116,11 @@ class SaturationConfig(StrictModel):
         stop_damping: Brake gain ``D_stop`` of the stop strategy [1/s].
         stop_deceleration: Largest braking deceleration per joint ``a_stop`` [rad/s²].
         latch_stop: Keep braking after a conflict until `SaturationLoop.release` is called.
+        order: ``hysteretic`` (default): a violated row that was saturated in the previous cycle
+            is saturated before any other violated row, in the previous cycle's order; new rows
+            follow by largest violation. ``greedy``: always the largest violation first (the
+            thesis's Fig. 3.7 read literally; it chatters when the task cannot be met inside the
+            boxes, see the module).
     """
 
     max_iterations: int | None = Field(default=None, ge=1)
@@ -108,6 +129,7 @@ class SaturationConfig(StrictModel):
     stop_damping: float = Field(default=20.0, gt=0.0)
     stop_deceleration: float = Field(default=5.0, gt=0.0)
     latch_stop: bool = True
+    order: Literal["hysteretic", "greedy"] = "hysteretic"
 
 
 class SaturationLoop:
@@ -185,6 +207,9 @@ class SaturationLoop:
         self._how = "append"  # how the last pass changed the saturation level (see _fast_update)
         self.stopped = False
         """True while the stop strategy is latched."""
+        self._hysteretic = config.order == "hysteretic"
+        self._prev: list[int] = []  # rows saturated at the end of the previous cycle, in order
+        self._prev_up: list[bool] = []  # ... and whether at their upper bound
 
     def release(self) -> None:
         """Release a latched stop: the next cycle runs the hierarchy again."""
@@ -286,6 +311,8 @@ class SaturationLoop:
             j, v = self._predict()
             if not v > tol:
                 break
+            if self._prev:
+                j = self._preferred(j)
             if len(self.sat_rows) >= self.max_iterations or others > 2 * self.m:
                 diag.events.append(
                     f"sjs: iteration limit {self.max_iterations} reached, row "
@@ -309,6 +336,23 @@ class SaturationLoop:
                     self._level(m)
                     s._hierarchy(snap, top=True)
         np.add(self._y, self._ddc0, out=self.ddc)
+        if self._hysteretic:
+            self._prev[:] = self.sat_rows
+            self._prev_up[:] = [bool(self.target[self.m_max - 1 - k] >= self.hi[r])
+                                for k, r in enumerate(self.sat_rows)]
+
+    def _preferred(self, j: int) -> int:
+        """The first row of the previous cycle's saturated set violated again at the same bound.
+
+        Returns that row (``_upper`` unchanged: the same bound), else ``j``. Rows already
+        saturated or skipped this cycle have infinite bounds and are never violated.
+        """
+        v, tol = self._v, self._tol
+        for r, up in zip(self._prev, self._prev_up, strict=True):
+            if v[0 if up else 1, r] > tol:
+                self._upper = up
+                return r
+        return j
 
     # ------------------------------------------------------------------ saturation level
 
@@ -536,6 +580,8 @@ class SaturationLoop:
         """The stop strategy: brake every joint, ``q̈ = clip(-D_stop q̇, ±a_stop)``."""
         s = self.solver
         cfg = self.config
+        self._prev.clear()
+        self._prev_up.clear()
         a = self._stop_acc
         np.multiply(snap.dq, -cfg.stop_damping, out=a)
         np.clip(a, -cfg.stop_deceleration, cfg.stop_deceleration, out=a)

@@ -6,7 +6,10 @@ floor were saturated, and the floor row lies in the span of the five pitch-joint
 turns about the vertical and the tcp lies on joint 7's axis, so neither moves the tcp in z). The
 boxes of that cycle are feasible (a linear program finds a q̈ inside all of them): the greedy
 saturation order had held a row at a bound it did not need. The loop now exchanges such rows
-(see `service.solvers.sjs`) and stops only on a genuine conflict.
+(see `service.solvers.sjs`) and stops only on a genuine conflict. That case arises with the
+greedy saturation order (largest violation first), which this test pins to keep the exchange
+path exercised; with the default hysteretic order (`SaturationConfig.order`) the same run must
+keep the same bounds.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from drivers.fri.protocol import SessionState
 from drivers.mujoco_fri import MujocoFriRobot
@@ -27,7 +31,7 @@ FLOOR = 0.42
 DURATION = 3.2  # [s]; the old loop stopped at 2.72 s
 
 
-def scenario() -> ScenarioConfig:
+def scenario(order: str = "greedy") -> ScenarioConfig:
     return ScenarioConfig.model_validate({
         "name": "sjs_wrist_push_floor",
         "robot": str(ROOT / "configs/robots/iiwa14/robot.yaml"),
@@ -40,7 +44,7 @@ def scenario() -> ScenarioConfig:
                           "t0": 1.0, "t1": 2.5, "ramp": 0.1}],
         },
         "controller": {
-            "solver": {"kind": "augmented"},
+            "solver": {"kind": "augmented", "saturation": {"order": order}},
             "tasks": [
                 {"kind": "cartesian_position", "name": "tcp", "frame": "tcp", "stiffness": 400.0,
                  "reference": {"kind": "circle", "radius": 0.1, "plane": "xz",
@@ -56,8 +60,9 @@ def scenario() -> ScenarioConfig:
     })
 
 
-def test_wrist_push_on_a_floor_does_not_stop_and_keeps_every_box() -> None:
-    cfg = scenario()
+@pytest.mark.parametrize("order", ["greedy", "hysteretic"])
+def test_wrist_push_on_a_floor_does_not_stop_and_keeps_every_box(order: str) -> None:
+    cfg = scenario(order)
     rc = load_robot_config(cfg.robot)
     robot = MujocoFriRobot(rc, cfg.sim, seed=0)
     q0 = np.array(cfg.initial.draw(0))
@@ -99,11 +104,13 @@ def test_wrist_push_on_a_floor_does_not_stop_and_keeps_every_box() -> None:
         z_min = min(z_min, float(snap.frame("tcp").p[2]))
         q_out = np.maximum(truth.q - limits.c_max, limits.c_min - truth.q) / rng_q
         q_over = max(q_over, float(q_out.max()))
-    print(f"\nworst box excess {worst:.2e} (relative), {exchanges} exchanges, up to {most} saturated rows, "
+    print(f"\n{order}: worst box excess {worst:.2e} (relative), {exchanges} exchanges, "
+          f"up to {most} saturated rows, "
           f"floor crossed by {max(0.0, FLOOR - z_min) * 1e3:.3f} mm, joint excess {max(q_over, 0.0):.2e} "
           f"of range, max |τ - g| {tau_max:.1f} Nm")
     assert worst <= 1e-9
-    assert exchanges > 0 and most >= 5  # the case that used to stop was met
+    if order == "greedy":
+        assert exchanges > 0 and most >= 5  # the case that used to stop was met
     assert z_min >= FLOOR - 1e-3
     assert q_over <= 1e-3
     assert tau_max < 200.0
