@@ -9,9 +9,10 @@ the critical points of its pairs on ``<cell>/<robot>/geometry/critical_points``
 
 Timing:
 
-- ``lockstep``: one cycle per state counter common to all robots (the drivers step together
-  because every controller of the scene waits for this cycle's message before it answers), so the
-  run is deterministic. Timestamps are robot times (the robots' clocks agree by counter).
+- ``lockstep``: one cycle as soon as every robot has a new state (the drivers step together
+  because every controller of the scene waits for the message of its state's counter before it
+  answers), so the run is deterministic. Timestamps are robot times (the drivers start together,
+  so their clocks agree).
 - ``realtime``: cycles at ``rate_hz`` on the newest states. The other robots' states are
   placed on the controlled robot's clock by their arrival times: a row's timestamp is the robot
   time of the oldest state it used.
@@ -256,8 +257,7 @@ class GeometryNode:
             if any(rs.seq < 0 for rs in robots):
                 continue
             if lockstep:
-                seq = robots[0].seq
-                if seq == self.last_seq or any(rs.seq != seq for rs in robots):
+                if not all(rs.fresh for rs in robots):
                     continue
             else:
                 if now < next_cycle or not any(rs.fresh for rs in robots):
