@@ -34,7 +34,8 @@ class ControllerConfig(StrictModel):
         constraints: Constraint stack (all of highest priority).
         velocity_filter_hz: Cut-off of the joint velocity estimator [Hz].
         use_external_torque: Pass the robot's external torque estimate to the solver.
-        stop_damping: Joint damping of the fallback command after a solver failure [Nms/rad].
+        stop_damping: Damping rate of the fallback command after a solver failure [1/s]
+            (``τ = -D M q̇``).
     """
 
     solver: SolverConfig

@@ -64,7 +64,9 @@ class Controller:
         velocity_cutoff_hz: Cut-off of the velocity estimator [Hz].
         gravity_by_robot: True when the robot adds its own gravity compensation (FRI TORQUE
             mode), so the controller sends ``τ - g``.
-        stop_damping: Joint damping [Nms/rad] of the fallback command used when the solver fails.
+        stop_damping: Damping rate ``D`` [1/s] of the fallback command used when the solver fails:
+            ``τ = -D M q̇`` (q̈ = -D q̇ through the model's inertia, stable at any joint inertia
+            for ``D δt < 2``).
         max_events: Bound on the stored events.
     """
 
@@ -165,7 +167,8 @@ class Controller:
             ok = False
             self._tau[:] = np.nan
             self.event(t, "solver_error", str(exc))
-        np.multiply(dq, -self.stop_damping, out=self._fallback)
+        np.dot(snap.M, dq, out=self._fallback)
+        self._fallback *= -self.stop_damping
         clamped_before = self.guard.clamped
         if not self.guard.apply(self._tau, self._fallback, self._cmd_tau) or not ok:
             self.status.solver_failures += 1
