@@ -4,14 +4,6 @@
 # sacrificed in y only (x and z keep tracking), smoothly through the singular transition of the
 # projected task Jacobian (eq. 2.32-2.38), while a person pushes: the forearm towards the wall,
 # the elbow against its roof, and the forearm away from the wall.
-#
-# The circle's correction is speed limited (eq. 4.27-4.28, s_max = 0.2 m/s): while the task is
-# sacrificed its y error grows to 0.46 m, and the plain impedance (K = 800) then commands up to
-# 370 m/s^2 along y. The hierarchy removes that direction only smoothly (eq. 2.32-2.38), and the
-# part that leaks into the other joints drives four to six joints onto their acceleration limits,
-# the x and z errors grow to decimetres and the saturation rows end in a conflict stop (the
-# plain_impedance run of configs/studies/ch4_y_limit.yaml shows it). With the speed limit the
-# command stays below D s_max = 11 m/s^2 plus the feed-forward.
 # Robot-side details as in ch4_fast_circle.yaml: the unfiltered model-based external torque
 # estimate (a perfect model) and a braking fraction of 0.9 on every row.
 name: ch4_y_limit_push
@@ -31,19 +23,19 @@ sim:
     # their acceleration limits and yield (eq. 3.18-3.19) instead of the arm.
     - name: push_into_wall      # forearm pushed towards +y while the end effector slides on y = 0.2 m
       body: iiwa_link_5
-      force: [0.0, 8.0, 0.0]
+      force: [0.0, 20.0, 0.0]
       t0: 7.0
       t1: 9.0
       ramp: 0.5
     - name: push_elbow_up       # elbow pushed up against its roof
       body: iiwa_link_4
-      force: [0.0, 0.0, 25.0]
+      force: [0.0, 0.0, 40.0]
       t0: 12.5
       t1: 14.0
       ramp: 0.5
     - name: push_away           # forearm pulled away from the wall and down
       body: iiwa_link_5
-      force: [0.0, -8.0, -8.0]
+      force: [0.0, -20.0, -20.0]
       t0: 19.0
       t1: 20.5
       ramp: 0.5
@@ -63,7 +55,6 @@ controller:
         phase: 3.141592653589793
         angular_speed: 0.314
         ramp_time: 1.0
-        max_speed: 0.2
     - kind: joint_damping
       name: damping
       damping: 10.0

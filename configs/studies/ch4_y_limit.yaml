@@ -1,11 +1,11 @@
 # Thesis 4.6.1, pHRI with a conflict (Table 4.2, Fig. 4.6): the circle against y_EE <= 0.2 m with
 # the elbow roof and the joint limits, under the scripted pushes of ch4_y_limit_push.yaml; the same
-# without pushes; without the speed limit on the circle's correction (plain_impedance, see the
-# scenario file: expected to fail); and a sharp push (50 ms ramp) with the robot's usual 20 Hz
-# filtered external torque estimate: while the estimate lags the push gets a few millimetres past
-# the wall, then the saturation rows hold and return the arm to it. y_limit_figures writes Fig. 4.6 per run and y_limit_metrics.{json,md}
-# (conflict and recovery measures); summary writes ch4_y_limit_summary.{json,md}. The push_through
-# run crosses the wall on purpose: its wall bound is not a must-show.
+# without pushes; and a sharp push (50 ms ramp) with the robot's usual 20 Hz filtered external
+# torque estimate: while the estimate lags, the push gets a few millimetres past the wall, then
+# the saturation rows hold and return the arm to it. y_limit_figures writes Fig. 4.6 per run and
+# y_limit_metrics.{json,md} (conflict and recovery measures); summary writes
+# ch4_y_limit_summary.{json,md}. The push_through run crosses the wall on purpose: its wall bound
+# is not a must-show.
 #
 #   .venv/bin/phri study run configs/studies/ch4_y_limit.yaml --out out/ch4_y_limit
 name: ch4_y_limit
@@ -16,9 +16,6 @@ runs:
   - label: no_push
     scenario: ../scenarios/ch4_y_limit_push.yaml
     overrides: {sim.wrenches: []}
-  - label: plain_impedance
-    scenario: ../scenarios/ch4_y_limit_push.yaml
-    overrides: {sim.wrenches: [], controller.tasks[0].reference.max_speed: null}
   - label: push_through
     scenario: ../scenarios/ch4_y_limit_push.yaml
     overrides:

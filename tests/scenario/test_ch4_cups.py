@@ -5,14 +5,16 @@ converged by then); the full study (ten starts each, 8 s) as a long test: every 
 in the zone with a tilt of at most 25 deg, every grasp start at the grasp frame. Ground truth only.
 """
 
+import importlib
 import json
 import math
 from pathlib import Path
 
 import pytest
 
+from service.config.base import load_yaml_model
 from service.config.scenario import load_scenario
-from service.scenario.study import run_study
+from service.scenario.study import StudyConfig, run_study
 from service.scenario.thesis import ch4
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -61,3 +63,17 @@ def test_full_study(tmp_path: Path) -> None:
         assert end["in_zone"], (name, end)
         assert end["angles_ok"], (name, end)
         assert summary["runs"][name]["all_bounds_ok"], (name, summary["runs"][name]["bounds"])
+
+
+@pytest.mark.parametrize("name", ["ch4_elbow_roof", "ch4_y_limit", "ch4_fast_circle", "ch4_cups"])
+def test_study_configs_validate(name: str) -> None:
+    cfg = load_yaml_model(ROOT / "configs" / "studies" / f"{name}.yaml", StudyConfig)
+    for run in cfg.runs:
+        seeds: list[int | None] = list(run.seeds) if run.seeds is not None else [None]
+        for seed in seeds:
+            overrides = dict(run.overrides) if seed is None else {**run.overrides, "seed": seed}
+            scenario, _ = load_scenario(run.scenario, overrides)
+            assert scenario.duration > 0
+    for fig in cfg.figures:
+        module, _, func = fig.partition(":")
+        assert callable(getattr(importlib.import_module(module), func))
