@@ -257,7 +257,7 @@ class ControllerNode:
         timing = self.cell.timing
         bus = self.cell.controller_bus(self.setup.entry)
         session = open_session(bus)
-        inbox = Inbox(session, keys.state, capacity=8, keep_newest=True)
+        inbox = Inbox(session, keys.state, capacity=64, keep_newest=True)
         cmd_pub = session.declare_publisher(keys.command, express=True)
         self.client_id = str(session.info.zid()).encode()  # the driver binds its FRI session to it
         diag_pub = session.declare_publisher(keys.diag)
