@@ -56,7 +56,7 @@ from geometry.shapes import (
     load_robot_shapes,
     obstacle_shape,
 )
-from service.config.base import AngleList, StrictModel
+from service.config.base import AngleList, StrictModel, resolve_file
 from service.constraints.analytic_obstacles import _segment_box_nearest, box_nearest, rpy_matrix
 from service.constraints.critical_point import CriticalPoint
 from service.errors import ConfigError, PhriError
@@ -113,15 +113,7 @@ class SceneRobotConfig(StrictModel):
     @field_validator("urdf", mode="before")
     @classmethod
     def _resolve_urdf(cls, value: Any, info: ValidationInfo) -> Any:
-        if isinstance(value, str | Path):
-            path = Path(value)
-            base = (info.context or {}).get("base_dir")
-            if not path.is_absolute() and base is not None:
-                path = Path(base) / path
-            if not path.is_file():
-                raise ValueError(f"URDF file not found: {path}")
-            return path
-        return value
+        return resolve_file(value, info, "URDF file")
 
     @field_validator("base_position", "base_rpy")
     @classmethod

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Annotated, Any, Self, TypeVar
 
 import yaml
-from pydantic import BaseModel, BeforeValidator, ConfigDict, ValidationError, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, ValidationError, ValidationInfo, model_validator
 
 from service.errors import ConfigError
 
@@ -71,6 +71,23 @@ Angle = Annotated[float, BeforeValidator(_to_radians)]
 
 AngleList = Annotated[list[float], BeforeValidator(_to_radians)]
 """A list of angles [rad]; YAML may write ``{deg: [..]}``."""
+
+
+def resolve_file(value: Any, info: ValidationInfo, what: str) -> Any:
+    """Resolve a relative path against the YAML file's folder and require the file to exist.
+
+    The body of every path field validator; ``what`` names the file in the error message
+    (e.g. ``"URDF file"``).
+    """
+    if isinstance(value, str | Path):
+        path = Path(value)
+        base = (info.context or {}).get("base_dir")
+        if not path.is_absolute() and base is not None:
+            path = Path(base) / path
+        if not path.is_file():
+            raise ValueError(f"{what} not found: {path}")
+        return path
+    return value
 
 
 def _format_loc(loc: tuple[int | str, ...]) -> str:

@@ -20,7 +20,7 @@ from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from service.bus.keys import NAME, RobotKeys
 from service.bus.session import BusConfig, check_endpoints
-from service.config.base import StrictModel, load_yaml_model
+from service.config.base import StrictModel, load_yaml_model, resolve_file
 from service.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -129,15 +129,7 @@ class RobotEntry(StrictModel):
     @field_validator("scenario", mode="before")
     @classmethod
     def _resolve(cls, value: Any, info: ValidationInfo) -> Any:
-        if isinstance(value, str | Path):
-            path = Path(value)
-            base = (info.context or {}).get("base_dir")
-            if not path.is_absolute() and base is not None:
-                path = Path(base) / path
-            if not path.is_file():
-                raise ValueError(f"scenario file not found: {path}")
-            return path
-        return value
+        return resolve_file(value, info, "scenario file")
 
 
 class MonitorConfig(StrictModel):
@@ -187,15 +179,7 @@ class GeometryConfig(StrictModel):
     @field_validator("scene", mode="before")
     @classmethod
     def _resolve(cls, value: Any, info: ValidationInfo) -> Any:
-        if isinstance(value, str | Path):
-            path = Path(value)
-            base = (info.context or {}).get("base_dir")
-            if not path.is_absolute() and base is not None:
-                path = Path(base) / path
-            if not path.is_file():
-                raise ValueError(f"scene file not found: {path}")
-            return path
-        return value
+        return resolve_file(value, info, "scene file")
 
 
 class SecurityConfig(StrictModel):

@@ -7,7 +7,7 @@ from typing import Any
 
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
-from service.config.base import AngleList, StrictModel, load_yaml_model
+from service.config.base import AngleList, StrictModel, load_yaml_model, resolve_file
 from service.errors import ConfigError
 
 
@@ -65,15 +65,7 @@ class RobotConfig(StrictModel):
     @field_validator("urdf", mode="before")
     @classmethod
     def _resolve_urdf(cls, value: Any, info: ValidationInfo) -> Any:
-        if isinstance(value, str | Path):
-            path = Path(value)
-            base = (info.context or {}).get("base_dir")
-            if not path.is_absolute() and base is not None:
-                path = Path(base) / path
-            if not path.is_file():
-                raise ValueError(f"URDF file not found: {path}")
-            return path
-        return value
+        return resolve_file(value, info, "URDF file")
 
     @field_validator("frames")
     @classmethod

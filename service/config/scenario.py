@@ -15,6 +15,7 @@ from service.config.base import (
     StrictModel,
     load_yaml_model,
     read_yaml,
+    resolve_file,
     set_dotted,
     validate_model,
 )
@@ -113,15 +114,7 @@ class ScenarioConfig(StrictModel):
     @field_validator("robot", mode="before")
     @classmethod
     def _resolve(cls, value: Any, info: ValidationInfo) -> Any:
-        if isinstance(value, str | Path):
-            path = Path(value)
-            base = (info.context or {}).get("base_dir")
-            if not path.is_absolute() and base is not None:
-                path = Path(base) / path
-            if not path.is_file():
-                raise ValueError(f"robot file not found: {path}")
-            return path
-        return value
+        return resolve_file(value, info, "robot file")
 
     @model_validator(mode="after")
     def _initial_size(self) -> ScenarioConfig:

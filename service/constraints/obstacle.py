@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
-from service.config.base import StrictModel
+from service.config.base import StrictModel, resolve_file
 from service.constraints.analytic_obstacles import AnalyticObstaclesConfig
 from service.constraints.bus_source import BusCriticalPointSource
 from service.constraints.critical_point import CriticalPointSource
@@ -107,15 +107,7 @@ class ObstacleConfig(StrictModel):
     @field_validator("scene", mode="before")
     @classmethod
     def _resolve_scene(cls, value: Any, info: ValidationInfo) -> Any:
-        if isinstance(value, str | Path):
-            path = Path(value)
-            base = (info.context or {}).get("base_dir")
-            if not path.is_absolute() and base is not None:
-                path = Path(base) / path
-            if not path.is_file():
-                raise ValueError(f"scene file not found: {path}")
-            return path
-        return value
+        return resolve_file(value, info, "scene file")
 
     @model_validator(mode="after")
     def _source(self) -> ObstacleConfig:

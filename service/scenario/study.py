@@ -17,7 +17,7 @@ from typing import Any
 
 from pydantic import Field, ValidationInfo, field_validator
 
-from service.config.base import StrictModel, load_yaml_model
+from service.config.base import StrictModel, load_yaml_model, resolve_file
 from service.config.scenario import load_scenario
 from service.errors import ConfigError
 from service.scenario.recording import Recording
@@ -42,15 +42,7 @@ class StudyRun(StrictModel):
     @field_validator("scenario", mode="before")
     @classmethod
     def _resolve(cls, value: Any, info: ValidationInfo) -> Any:
-        if isinstance(value, str | Path):
-            path = Path(value)
-            base = (info.context or {}).get("base_dir")
-            if not path.is_absolute() and base is not None:
-                path = Path(base) / path
-            if not path.is_file():
-                raise ValueError(f"scenario file not found: {path}")
-            return path
-        return value
+        return resolve_file(value, info, "scenario file")
 
 
 class StudyConfig(StrictModel):
