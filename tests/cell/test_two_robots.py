@@ -4,7 +4,12 @@ process over the bus (lockstep, real processes)."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from two_robots import distances, per_link_minimum, run_two
+
+# Four processes in lockstep for 2-2.5 s of robot time: the last cycle's reply can race the
+# shutdown of the other robot's processes, so these run with the long tests until that is fixed.
+pytestmark = pytest.mark.long
 
 D_S = 0.04
 
