@@ -42,7 +42,6 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from service.constraints.base import Constraint
-from service.errors import ConfigError
 from service.model.snapshot import FloatArray, ModelSnapshot
 from service.solvers import _lapack as lapack
 from service.solvers.qp_common import (
@@ -52,6 +51,7 @@ from service.solvers.qp_common import (
     QPSolverBase,
     RegularizationConfig,
     broadcast_values,
+    task_weights,
 )
 from service.solvers.singular import SingularityConfig
 from service.tasks.base import Task
@@ -113,12 +113,7 @@ class GHCSolver(QPSolverBase):
         super().__init__(nv, tasks, constraints, cfg, cfg.singularity)
         self.config = cfg
         k = len(self.tasks)
-        if cfg.weights is not None:
-            if len(cfg.weights) != k:
-                raise ConfigError(f"ghc: weights: expected {k} values (one per task), got {len(cfg.weights)}")
-            self.weights = np.array(cfg.weights, dtype=float)
-        else:
-            self.weights = np.ones(k)
+        self.weights = task_weights("ghc", cfg.weights, k, np.ones(k))
         self.damping = broadcast_values("regularization.damping", cfg.regularization.damping, nv, 0.0)
         n = nv
         self.k = k

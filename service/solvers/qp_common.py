@@ -138,6 +138,19 @@ class QPOptions(StrictModel):
         return lo, hi
 
 
+def task_weights(solver: str, weights: list[float] | None, k: int, default: FloatArray) -> FloatArray:
+    """One weight per task: the configured ``weights`` (checked for length) or ``default``.
+
+    Raises:
+        ConfigError: If ``weights`` does not have ``k`` values.
+    """
+    if weights is None:
+        return default
+    if len(weights) != k:
+        raise ConfigError(f"{solver}: weights: expected {k} values (one per task), got {len(weights)}")
+    return np.array(weights, dtype=float)
+
+
 def broadcast_values(key: str, value: float | list[float] | None, n: int, default: float) -> FloatArray:
     """A scalar broadcast to ``n`` values, a list checked to have ``n``, None to ``default``.
 

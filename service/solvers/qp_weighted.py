@@ -22,7 +22,6 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from service.constraints.base import Constraint
-from service.errors import ConfigError
 from service.model.snapshot import FloatArray, ModelSnapshot
 from service.solvers.qp_common import (
     DenseQP,
@@ -31,6 +30,7 @@ from service.solvers.qp_common import (
     RegularizationConfig,
     broadcast_values,
     regularization_terms,
+    task_weights,
 )
 from service.solvers.singular import SingularityConfig
 from service.tasks.base import Task
@@ -88,14 +88,8 @@ class WeightedQPSolver(QPSolverBase):
         super().__init__(nv, tasks, constraints, cfg, cfg.singularity)
         self.config = cfg
         k = len(self.tasks)
-        if cfg.weights is not None:
-            if len(cfg.weights) != k:
-                raise ConfigError(
-                    f"qp_weighted: weights: expected {k} values (one per task), got {len(cfg.weights)}"
-                )
-            self.weights = np.array(cfg.weights, dtype=float)
-        else:
-            self.weights = cfg.weight_ratio ** -np.arange(k, dtype=float)
+        default = cfg.weight_ratio ** -np.arange(k, dtype=float)
+        self.weights = task_weights("qp_weighted", cfg.weights, k, default)
         self.damping = broadcast_values("regularization.damping", cfg.regularization.damping, nv, 0.0)
         self.qp = DenseQP(nv, 0, nv + self.rows.m, cfg.qp, "qp_weighted")
         self._Wr = np.zeros(self.task_rows.m)
