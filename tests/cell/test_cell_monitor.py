@@ -52,7 +52,8 @@ def test_monitor_writes_rrd_with_states_diagnostics_and_scene(tmp_path):
     series, entities = read_rrd(rrd)
     for e in ("joints/q", "joints/dq", "joints/tau", "joints/tau_ext", "fri/quality", "fri/session_state",
               "timing/compute_us", "timing/reply_us", "solver/active_rows", "solver/scaling", "tasks/error",
-              "energy/kinetic", "joints/q_min/0", "joints/q_max/6"):
+              "energy/kinetic", "energy/acceleration", "constraints/active/joint_limits", "joints/q_min/0",
+              "joints/q_max/6"):
         assert f"/iiwa/{e}" in series, (e, sorted(series))
     for e in ("capsules", "skeleton", "tcp_trail"):
         assert f"/world/iiwa/{e}" in entities, (e, sorted(entities))
@@ -70,6 +71,8 @@ def test_monitor_writes_rrd_with_states_diagnostics_and_scene(tmp_path):
     # the controller's velocity estimate moved while the posture task pulled the arm
     dq = np.array(series["/iiwa/joints/dq"][1])
     assert np.abs(dq).max() > 0.05
+    # the acceleration energy ½ τᵀ M⁻¹ τ is positive while the posture task pulls
+    assert max(v[0] for v in series["/iiwa/energy/acceleration"][1]) > 0.0
     # limits are drawn at the hardware values
     assert series["/iiwa/joints/q_max/6"][1][0] == [np.radians(175.0)]
     assert all(v == [4.0] for v in series["/iiwa/fri/session_state"][1][-5:])
