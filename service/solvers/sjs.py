@@ -74,8 +74,12 @@ The loop counts as a conflict only what survives these tests; ``conflict_toleran
 "numerically in the span" (where a force would grow like ``1/√δ``) from a regular row.
 
 **Stop strategy** (ch. 1.3): every joint is braked with ``q̈_stop = clip(-D_stop q̇, -a_stop,
-a_stop)``, ``τ = M q̈_stop + ν + g``, ``diag.stopped`` is set and an event is raised. The stop
-latches (by default) until `SaturationLoop.release`.
+a_stop)``, and never less than the boxes of the joint rows ask (the joint limits' unit rows:
+``q̈ᵢ <= c̈_max`` while ``q̇ᵢ >= 0``, ``q̈ᵢ >= c̈_min`` while ``q̇ᵢ <= 0``; independent per
+joint, so always jointly feasible; their shaping brakes a joint in reach of its limit hard
+enough, the damping alone does not: a slow joint close to its limit would drift past it),
+``τ = M q̈_stop + ν + g``, ``diag.stopped`` is set and an event is
+raised. The stop latches (by default) until `SaturationLoop.release`.
 """
 
 from __future__ import annotations
@@ -99,6 +103,8 @@ if TYPE_CHECKING:
 
 _NEGLIGIBLE = 1e-12
 """Squared M⁻¹-sine below which a consistent redundant row is skipped rather than held."""
+_NEGLIGIBLE_PART = 1e-9
+"""Relative part of a dependent row below which a saturated row does not take part in an exchange."""
 
 
 class SaturationConfig(StrictModel):
@@ -170,6 +176,7 @@ class SaturationLoop:
         self._hi_w = np.zeros(m)
         self._lo_w = np.zeros(m)
         self._unit = self.stack.unit
+        self._unit_rows = [(j, i) for j, i in enumerate(self._unit) if i >= 0]
         self.m_max = solver._mm
         mm = self.m_max
         self.sat_rows: list[int] = []
@@ -477,14 +484,23 @@ class SaturationLoop:
         mm = self.m_max
         rows = list(self.sat_rows)
         # J_sat = R U with R = J_sat M⁻¹ Uᵀ (U W ᵀ = I); j ≈ bᵀ U = βᵀ J_sat: Rᵀ β = b.
-        beta = _lapack.solve((self.Jc[rows] @ self._W[:m].T).T, np.ascontiguousarray(b)) if m else b
-        if m and np.isfinite(beta).all():
+        R = self.Jc[rows] @ self._W[:m].T if m else None
+        beta = _lapack.solve(R.T, np.ascontiguousarray(b)) if R is not None else b
+        if R is not None and np.isfinite(beta).all():
             targets = self.target[mm - m : mm][::-1].tolist()  # saturation order
             bl = beta.tolist()
+            # A row whose part of j, |β_k| ‖J_k‖_M⁻¹ = |β_k| ‖R_k‖, is negligible against
+            # ‖j‖_M⁻¹ ≈ ‖b‖ is not in j's direction: it has no capacity (a one-sided row's
+            # infinite room times a round-off β_k would otherwise release it, and the rows
+            # left would no longer span the saturated space).
+            part = (np.abs(beta) * np.sqrt(np.einsum("ij,ij->i", R, R))).tolist()
+            floor = _NEGLIGIBLE_PART * math.sqrt(float(np.dot(b, b)))
             # Capacity of row k in the direction of the gap: the largest sign(g) β_k Δ_k.
             sign = 1.0 if gap > 0.0 else -1.0
             caps = []
             for k, i in enumerate(rows):
+                if not part[k] > floor:
+                    continue
                 bk = sign * bl[k]
                 room = float(self.hi[i]) - targets[k] if bk > 0.0 else targets[k] - float(self.lo[i])
                 caps.append((abs(bk) * room, k))
@@ -585,6 +601,17 @@ class SaturationLoop:
         a = self._stop_acc
         np.multiply(snap.dq, -cfg.stop_damping, out=a)
         np.clip(a, -cfg.stop_deceleration, cfg.stop_deceleration, out=a)
+        if self._unit_rows:
+            # A joint never brakes less than its rows' boxes ask (the damping alone brakes a
+            # slow joint close to its limit too gently); at rest it is clipped into them.
+            lo, hi, ddc0, dq = self.lo, self.hi, self._ddc0, snap.dq
+            for j, i in self._unit_rows:
+                v, ai = float(dq[i]), float(a[i])
+                if v >= 0.0:
+                    ai = min(ai, float(hi[j] - ddc0[j]))
+                if v <= 0.0:
+                    ai = max(ai, float(lo[j] - ddc0[j]))
+                a[i] = ai
         np.dot(snap.M, a, out=s._tau)
         s._tau += snap.nu
         np.copyto(s._acc, a)

@@ -54,10 +54,6 @@ def test_grasp_cup_reaches_the_grasp_frame(tmp_path: Path) -> None:
 
 
 @pytest.mark.long
-# Place seed 9 makes the saturation loop's exchange solve a singular system once (at 0.739 s: the
-# four plane rows are rank 3), which warns inside the solver although the torque it returns is
-# finite; that is the solver's to fix, this test is about where the cups end.
-@pytest.mark.filterwarnings("ignore:invalid value encountered in solve1:RuntimeWarning")
 def test_full_study(tmp_path: Path) -> None:
     run_study(STUDY, tmp_path)
     endings = json.loads((tmp_path / "cup_endings.json").read_text())

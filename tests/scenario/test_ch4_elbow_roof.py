@@ -94,7 +94,10 @@ def _result(out: Path, run: ch4.Ch4Run) -> RunResult:
 def test_full_study(tmp_path: Path) -> None:
     result = run_study(STUDY, tmp_path)
     runs = {r.label: r for r in ch4.study_runs(result)}
-    for label in ("strict", "strict_joints", "soft"):
+    # soft_roof: the successive hierarchy meets a genuine conflict (Table 4.1's 0.2 m/s² roof
+    # deceleration cannot hold joint 2 at its limit, 19.99 s) and stops; the stop keeps every
+    # joint inside its box too.
+    for label in ("strict", "strict_joints", "soft", "soft_roof"):
         table = ch4.bound_table(runs[label])
         assert all(row["ok"] for row in table.values()), (label, table)
     metrics = json.loads((tmp_path / "elbow_roof_metrics.json").read_text())

@@ -433,3 +433,63 @@ def test_closed_form_equals_algorithm_1_on_random_stacks(
         sjs0 = runs[0][1].sjs
         switches += not runs[0][1]._fast and sjs0 is not None and sjs0.m_sat > 0
     assert switches > 0 or order == "hysteretic"  # some cycles left the closed form
+
+
+def test_stop_brakes_a_joint_near_its_limit_as_hard_as_its_box_asks(model: RobotModel) -> None:
+    """A conflict elsewhere (joint 3) latches the stop while joint 5 creeps towards its upper
+    limit: the stop's damping alone (q̈ = -20 q̇) would carry it q̇/20 further, past the limit; the
+    stop brakes it as the joint-limit box asks, so it comes to rest inside (closed loop, ABA)."""
+    from pydantic import TypeAdapter
+
+    from service.constraints.factory import ConstraintConfig, build_constraint
+
+    e3 = np.eye(7)[2][None, :]
+    a = FixedBox("a", e3, lo=[1.0], hi=[np.inf])  # q̈3 >= 1 ...
+    b = FixedBox("b", 2.0 * e3, lo=[-np.inf], hi=[-1.0])  # ... and 2 q̈3 <= -1: a conflict
+    limits = build_constraint(
+        TypeAdapter(ConstraintConfig).validate_python({"kind": "joint_limits", "position_margin": 0.1}), model
+    )
+    q_max = float(model.q_max[4]) - 0.1
+    solver = AugmentedProjectorSolver(
+        7, [JointDamping(7)], [limits, a, b],
+        config=AugmentedConfig(saturation=SaturationConfig(stop_damping=20.0, stop_deceleration=5.0)),
+    )
+    q = np.array([0.3, 0.5, 0.0, -1.2, q_max - 0.004, 0.4, 0.0])
+    dq = np.zeros(7)
+    dq[4] = 0.2  # the damping alone brakes over 0.2 / 20 = 0.01 rad; the limit is 0.004 rad away
+    stopped = 0
+    for i in range(1500):
+        res = solver.solve(model.update(q, dq), i * DT, DT, np.zeros(7))
+        stopped += res.diag.stopped
+        ddq = model.forward_dynamics(q, dq, res.tau)
+        np.testing.assert_allclose(ddq, res.ddq, atol=1e-8)
+        assert ddq[4] * dq[4] <= 1e-12  # joint 5 only ever decelerates
+        q = q + DT * dq + 0.5 * DT**2 * ddq
+        dq = dq + DT * ddq
+        assert q[4] <= q_max + 1e-5, f"cycle {i}: joint 5 at {q[4] - q_max:.3g} rad past its limit"
+    assert stopped == 1500  # latched all along
+    assert np.max(np.abs(dq)) < 1e-3  # at rest
+
+
+def test_exchange_ignores_a_one_sided_row_with_a_round_off_coefficient(
+    model: RobotModel, rng: np.random.Generator
+) -> None:
+    """As `test_dependent_row_exchanged_for_a_saturated_row`, with a one-sided row on joint 5
+    saturated as well and the sum row carrying a round-off part of it (-1e-16 e5). That row's
+    capacity, round-off coefficient times infinite room, must not count: releasing it would leave
+    rows that no longer span the saturated space (a singular re-targeting, NaN forces)."""
+    e3, e4, e5 = np.eye(7)[2], np.eye(7)[3], np.eye(7)[4]
+    r3 = FixedBox("r3", e3[None, :], lo=[-1.0], hi=[1.0])
+    r4 = FixedBox("r4", e4[None, :], lo=[-1.0], hi=[1.0])
+    r5 = FixedBox("r5", e5[None, :], lo=[-np.inf], hi=[-1.0])
+    rs = FixedBox("sum", (0.1 * (e3 + e4) - 1e-16 * e5)[None, :], lo=[0.15], hi=[np.inf])
+    solver = _sjs_solver([r3, r4, r5, rs])
+    q, dq = _moving_state(model, rng, -0.5, 0.45)  # q̈3 = 5, q̈4 = -4.5
+    dq[4] = -0.2  # q̈5 = 2, violates q̈5 <= -1 by 3 (saturated third)
+    res = solver.solve(model.update(q, dq), 0.0, DT, np.zeros(7))
+    assert not res.diag.stopped, res.diag.events
+    assert np.isfinite(res.tau).all()
+    assert solver.sjs is not None and solver.sjs.exchanges == 1
+    assert sorted(solver.sjs.sat_rows) == [0, 2, 3]  # r4 left for the sum row; r5 stays
+    ddq = check_bounds(model, q, dq, res.tau, np.zeros(7), [r3, r4, r5, rs], tol=1e-9)
+    np.testing.assert_allclose([ddq[2], ddq[3], ddq[4]], [1.0, 0.5, -1.0], atol=1e-9)
