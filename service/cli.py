@@ -10,7 +10,8 @@ from pathlib import Path
 
 from service.errors import PhriError
 
-DEFAULT_DEMO = Path(__file__).resolve().parent.parent / "configs" / "scenarios" / "demo_posture_push.yaml"
+DEFAULT_CELL = Path(__file__).resolve().parent.parent / "configs" / "cells" / "default.yaml"
+"""The cell ``phri demo`` runs."""
 
 
 def _cmd_scenario_run(args: argparse.Namespace) -> int:
@@ -53,21 +54,17 @@ def _cmd_study_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from service.config.scenario import load_scenario
-    from service.model.robot_model import RobotModel
-    from service.scenario.recording import Recording
-    from service.scenario.rerun_export import write_rrd
-    from service.scenario.runner import run_scenario
+    from service.monitor.demo import run_demo
 
-    out = Path(args.out)
-    cfg, robot = load_scenario(args.scenario)
-    result = run_scenario(cfg, robot, out, progress=not args.quiet)
-    rec = Recording.load(result.series_path)
-    rrd = write_rrd(rec, RobotModel(robot), out / "demo.rrd", name=cfg.name)
+    result = run_demo(Path(args.out), cell_path=args.cell, scenario=args.scenario, mode=args.mode,
+                      duration=args.duration, figures=not args.no_figures)
     r = result.report
-    print(f"demo '{cfg.name}': ok={r['ok']}, {r['steps']} cycles at {1 / r['dt']:.0f} Hz, "
-          f"compute p50 {r['timing']['compute_us_p50']:.0f} µs, p99 {r['timing']['compute_us_p99']:.0f} µs")
-    print(f"recording (open with `rerun {rrd}`): {rrd}")
+    print(f"demo '{r['scenario']}' as a cell ({r['mode']}; driver, controller and monitor over Zenoh): "
+          f"ok={r['ok']}, {r['steps']} cycles at {1 / r['dt']:.0f} Hz in {r['wall_time_s']:.1f} s, "
+          f"reply p50 {r['controller']['reply_us']['p50']:.0f} µs")
+    if r["error"]:
+        print(f"problems: {r['error']}")
+    print(f"recording (open with `rerun {result.rrd}`): {result.rrd}")
     print(f"report:  {result.report_path}")
     for f in result.figures:
         print(f"figure:  {f}")
@@ -102,10 +99,17 @@ def build_parser() -> argparse.ArgumentParser:
     srun.add_argument("--progress", action="store_true", help="progress bar per run")
     srun.set_defaults(func=_cmd_study_run)
 
-    demo = sub.add_parser("demo", help="run the default demo; writes an .rrd recording and PNG figures")
-    demo.add_argument("--scenario", type=Path, default=DEFAULT_DEMO)
+    demo = sub.add_parser("demo", help="run the default cell (driver, controller, monitor on the bus) "
+                                       "through the demo scenario; writes the monitor's .rrd, a report "
+                                       "and PNG figures")
+    demo.add_argument("--cell", type=Path, default=DEFAULT_CELL, help="the cell (default: the default cell)")
+    demo.add_argument("--scenario", type=Path, help="replace the robot's scenario (default: the cell's)")
+    demo.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                      help="timing mode (default lockstep: deterministic, as fast as it computes)")
+    demo.add_argument("--duration", type=float, help="run length [s] (default: the scenario's)")
     demo.add_argument("--out", type=Path, default=Path("out/demo"))
-    demo.add_argument("--quiet", action="store_true")
+    demo.add_argument("--no-figures", action="store_true", help="skip PNG figures")
+    demo.add_argument("--quiet", action="store_true", help="(accepted; the demo prints only a summary)")
     demo.set_defaults(func=_cmd_demo)
 
     from service.launcher import add_cell_commands
