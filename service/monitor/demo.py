@@ -185,6 +185,7 @@ def run_demo(out: Path, *, cell_path: Path = DEFAULT_CELL, scenario: Path | None
             elif child.role == "controller":
                 child.argv += ["--summary", str(work / "controller.json"), "--compute-log",
                                str(work / "compute_us.npy")]
+        handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
         stop = StopFlag()
         timer = threading.Timer(timeout, _expire, args=(stop,))
         timer.daemon = True
@@ -195,6 +196,8 @@ def run_demo(out: Path, *, cell_path: Path = DEFAULT_CELL, scenario: Path | None
         finally:
             timer.cancel()
             codes = launcher.stop()
+            for sig, handler in handlers.items():
+                signal.signal(sig, handler)
         expired = stop.signum == signal.SIGALRM
         monitor_status = _monitor_status(client, cell)
     finally:
