@@ -3,11 +3,13 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from test_monitor_scene import read_components
 
+ROOT = Path(__file__).resolve().parents[2]
 PNGS = ("joint_positions.png", "joint_velocities.png", "joint_torques.png", "external_torques.png",
         "summary.png")
 
@@ -73,3 +75,9 @@ def test_demo_cell_full_run_yields_to_the_push(tmp_path):
     assert err[(t > 2.6) & (t < 3.4)].max() > 0.01
     assert err[t > 5.0].max() < 0.003
     assert report["limits"]["hardware"]["position_max_violation"] == 0.0
+    # lockstep across the processes: the in-process run's trajectory, bit for bit
+    from service.scenario.runner import run_scenario_file
+
+    inproc = run_scenario_file(ROOT / "configs" / "scenarios" / "demo_posture_push.yaml", tmp_path / "inproc",
+                               progress=False, figures=False)
+    np.testing.assert_array_equal(np.load(inproc.series_path)["truth/q"], series["truth/q"])

@@ -324,3 +324,16 @@ def test_cone_wireframe_angle_and_length():
         assert math.degrees(math.acos(d @ axis / np.linalg.norm(d))) == pytest.approx(40.0)
     for s in strips[:-1]:
         np.testing.assert_allclose(s[0], apex)
+
+
+def test_malformed_messages_are_counted_and_skipped(tmp_path):
+    node = MonitorNode(_cell(tmp_path, _scenario(tmp_path)), output="rrd", rrd=tmp_path / "m.rrd")
+    good = _state(0, Q0)
+    _run(node, [("state", "cell/iiwa/fri/state", good[:-3]),
+                ("diag", "cell/iiwa/control/diag", good),
+                ("critical_points", "cell/iiwa/geometry/critical_points", b"PHRI"),
+                ("state", "cell/other/fri/state", good),
+                ("state", "cell/iiwa/fri/state", good)])
+    assert node.stats.accepted == 1
+    assert dict(node.stats.rejected) == {"bad_length": 1, "bad_type": 1, "truncated": 1}
+    assert node.robots["iiwa"].states == 1
