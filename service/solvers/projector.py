@@ -156,6 +156,8 @@ class ProjectorSolver(Solver):
             s = e
         self._eye = np.eye(n)
         self._eye_bytes = self._eye.tobytes()
+        self._M_seen: FloatArray | None = None
+        self._M_diag = self._eye.diagonal()
         # State handed from the saturation level to the hierarchy (Fig. 4.1): torque, projector
         # and acceleration that the saturation task produces.
         self._tau0 = np.zeros(n)
@@ -327,10 +329,15 @@ class ProjectorSolver(Solver):
     def _check_joint_shortcut(self, snap: ModelSnapshot) -> None:
         """Per cycle: may the last level use the ``J = I`` closed form (if exact above)?"""
         lv = self.levels[-1]
-        self._joint_ok = bool(
-            self.config.joint_shortcut
-            and lv.joint
-            and lv.inv.sigma_max * float(snap.M.trace()) <= 1.0
+        if not (self.config.joint_shortcut and lv.joint):
+            self._joint_ok = False
+            return
+        M = snap.M
+        if M is not self._M_seen:  # a view of the diagonal of the model's persistent buffer
+            self._M_seen, self._M_diag = M, M.diagonal()
+        # tr(M) as a float sum: numpy's reductions cost several µs on a 7×7 matrix.
+        self._joint_ok = (
+            lv.inv.sigma_max * sum(self._M_diag.tolist()) <= 1.0
             and lv.terms.J.tobytes() == self._eye_bytes  # J = I exactly (bitwise)
         )
 

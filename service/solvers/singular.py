@@ -133,9 +133,14 @@ class SmoothInverse:
         values = sig.tolist()
         self.min_eig = values[0]
         self.regular = self._hint[slot] = values[0] >= smax
-        kept = sum(1 for v in values if v >= smax)
-        self.clean = all(v >= smax or v <= smin for v in values)
-        self.kept, self.vectors = kept, U
+        kept = 0
+        clean = True
+        for v in values:
+            if v >= smax:
+                kept += 1
+            elif v > smin:
+                clean = False
+        self.clean, self.kept, self.vectors = clean, kept, U
 
     def inverse(self, A: FloatArray, out: FloatArray, slot: int = 0) -> FloatArray:
         """Write the regularised inverse ``U H(Σ) Σ⁻¹ Uᵀ`` of ``A`` into ``out``.

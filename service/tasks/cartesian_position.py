@@ -103,6 +103,7 @@ class CartesianPositionTask(SelectedImpedanceTask):
         )
         self.reference = reference
         self._ddx_d = np.zeros(self.dim)
+        self._xv = self._dxv = self._ddxv = self._ddx_d
         self._anchored = False
 
     def reset(self, snap: ModelSnapshot, t: float) -> None:
@@ -117,14 +118,26 @@ class CartesianPositionTask(SelectedImpedanceTask):
             self.reset(snap, t)
         ref = self.reference
         ref.update(t, fs.p)
+        if self._contiguous:  # views of the block of rows, bound once per frame state
+            if fs is not self._bound:
+                self._bind(fs, 0)
+                r0 = int(self.rows[0])
+                sl = slice(r0, r0 + self.dim)
+                self._xv, self._dxv, self._ddxv = ref.x[sl], ref.dx[sl], ref.ddx[sl]
+            np.copyto(self._J, self._Jv)
+            np.copyto(self._dJdq, self._dJv)
+            np.subtract(self._xv, self._pv, out=self._e)
+            np.subtract(self._dxv, self._vv, out=self._de)
+            self._apply_impedance(snap, self._ddxv, ref.max_speed, ref.extra_distance)
+            return self._terms
         r = self.rows
-        np.take(fs.J, r, axis=0, out=self._J)
-        np.take(fs.dJdq, r, out=self._dJdq)
+        fs.J.take(r, 0, out=self._J)
+        fs.dJdq.take(r, out=self._dJdq)
         sel = self._tmp
-        np.take(ref.x, r, out=self._e)
-        self._e -= np.take(fs.p, r, out=sel)
-        np.take(ref.dx, r, out=self._de)
-        self._de -= np.take(fs.v, r, out=sel)
-        np.take(ref.ddx, r, out=self._ddx_d)
+        ref.x.take(r, out=self._e)
+        self._e -= fs.p.take(r, out=sel)
+        ref.dx.take(r, out=self._de)
+        self._de -= fs.v.take(r, out=sel)
+        ref.ddx.take(r, out=self._ddx_d)
         self._apply_impedance(snap, self._ddx_d, ref.max_speed, ref.extra_distance)
         return self._terms

@@ -151,6 +151,7 @@ class OrientationTask(SelectedImpedanceTask):
         self.error_full = np.zeros(3)
         self._zero = np.zeros(self.dim)
         self._ang = 3 + self.rows
+        self._ev = self.error_full
 
     def reset(self, snap: ModelSnapshot, t: float) -> None:
         """Hold the current orientation if no target was configured."""
@@ -165,10 +166,19 @@ class OrientationTask(SelectedImpedanceTask):
             self.reset(snap, t)
         quat_from_matrix(fs.R, out=self._q)
         orientation_error(self.q_d, self._q, out=self.error_full, tmp=self._qtmp)
-        np.take(fs.J, self._ang, axis=0, out=self._J)
-        np.take(fs.dJdq, self._ang, out=self._dJdq)
-        np.take(self.error_full, self.rows, out=self._e)
-        np.take(fs.v, self._ang, out=self._de)
-        np.negative(self._de, out=self._de)
+        if self._contiguous:  # views of the block of rows, bound once per frame state
+            if fs is not self._bound:
+                self._bind(fs, 3)
+                r0 = int(self.rows[0])
+                self._ev = self.error_full[r0 : r0 + self.dim]
+            np.copyto(self._J, self._Jv)
+            np.copyto(self._dJdq, self._dJv)
+            np.copyto(self._e, self._ev)
+            np.negative(self._vv, out=self._de)
+        else:
+            fs.J.take(self._ang, 0, out=self._J)
+            fs.dJdq.take(self._ang, out=self._dJdq)
+            self.error_full.take(self.rows, out=self._e)
+            np.negative(fs.v.take(self._ang, out=self._de), out=self._de)
         self._apply_impedance(snap, self._zero, self.max_speed)
         return self._terms

@@ -19,7 +19,7 @@ from typing import Literal
 import numpy as np
 
 from service.errors import ConfigError, check_shape
-from service.model.snapshot import FloatArray, ModelSnapshot
+from service.model.snapshot import FloatArray, FrameState, ModelSnapshot
 from service.references.speed_limit import path_error, speed_scale
 from service.tasks.base import ImpedanceKind, Task
 from service.tasks.impedance import damped_velocity_gain
@@ -102,6 +102,26 @@ class SelectedImpedanceTask(Task):
             np.divide(self.K0, damping, out=self._gain)
         self._tmp = np.zeros(k)
         self.speed_factor = 1.0
+        r0 = int(self.rows[0])
+        # The rows are one block: the per-cycle selection copies views instead of gathering.
+        self._contiguous = self.rows.tolist() == list(range(r0, r0 + k))
+        self._bound: FrameState | None = None
+        self._Jv = self._dJv = self._pv = self._vv = np.zeros(k)
+
+    def _bind(self, fs: FrameState, offset: int) -> None:
+        """Views of the selected rows of ``fs`` (buffers the model refreshes in place).
+
+        Only for `_contiguous` rows.
+
+        Args:
+            fs: The frame state of this cycle (the same object every cycle of one model).
+            offset: 0 for the linear rows (and ``p``), 3 for the angular rows.
+        """
+        r0 = int(self.rows[0])
+        sl = slice(offset + r0, offset + r0 + self.dim)
+        self._Jv, self._dJv, self._vv = fs.J[sl], fs.dJdq[sl], fs.v[sl]
+        self._pv = fs.p[r0 : r0 + self.dim]
+        self._bound = fs
 
     @property
     def frames(self) -> tuple[str, ...]:
