@@ -5,7 +5,7 @@
 # The run here is OSC (augmented projector, Algorithm 1, eq. 6.2); the study
 # configs/studies/ch6_rotation.yaml runs the same scenario with DCTS, QP-MT and QP-MD.
 # The target is R_d = R_x(15°) R_0 with R_0 the tool orientation at the start configuration
-# (quaternion written out; tests/scenario/test_ch6_rotation.py recomputes it).
+# (quaternion written out; tests/scenario/test_ch6_solvers.py recomputes it).
 # Not given by the thesis and chosen here: the start configuration, K = 100 1/s², D = 20 1/s
 # (unit-mass OSC, critically damped) and the QP-MD damping D = 10 1/s (QP default).
 name: ch6_rotation

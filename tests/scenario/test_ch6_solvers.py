@@ -16,7 +16,17 @@ from service.model.robot_model import RobotModel
 from service.scenario.recording import Recording
 from service.scenario.runner import run_scenario
 from service.scenario.study import run_study
-from service.scenario.thesis.ch6 import Ch6Series, energy_numbers, path_distance, replay, star_path
+from service.scenario.thesis.ch6 import (
+    Ch6Series,
+    energy_numbers,
+    path_distance,
+    replay,
+    rest_energy_ratios,
+    star_path,
+)
+from service.solvers.augmented import AugmentedProjectorSolver
+from service.solvers.qp_strict import StrictQPConfig, StrictQPSolver
+from service.tasks.factory import build_task
 from service.tasks.quaternion import quat_from_matrix
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -37,9 +47,10 @@ def _run(name: str, tmp: Path, solver: dict[str, Any], **overrides: Any) -> tupl
     return res.report, replay(Recording.load(res.series_path), cfg, robot)
 
 
-def test_rotation_target_is_15_deg_about_world_x() -> None:
+@pytest.mark.parametrize("name", ["ch6_rotation.yaml", "ch6_rotation_b.yaml"])
+def test_rotation_target_is_15_deg_about_world_x(name: str) -> None:
     """The scenario's target quaternion is R_x(15°) R_0 at its start configuration."""
-    cfg, robot = load_scenario(SCEN / "ch6_rotation.yaml")
+    cfg, robot = load_scenario(SCEN / name)
     snap = RobotModel(robot).update(np.array(cfg.initial.q), np.zeros(7), 0.0)
     a = math.radians(15.0)
     Rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
@@ -65,6 +76,46 @@ def test_rotation_short(tmp_path: Path) -> None:
     # All three realise the task alike (Fig. 6.1(a) / 6.2(a)).
     assert mt["task_kinetic_max_j"] == pytest.approx(osc["task_kinetic_max_j"], rel=0.2)
     assert md["task_kinetic_max_j"] == pytest.approx(osc["task_kinetic_max_j"], rel=0.2)
+
+
+@pytest.mark.parametrize(("name", "lo", "hi"), [("ch6_rotation.yaml", 10.0, 16.0),
+                                                ("ch6_rotation_b.yaml", 40.0, 60.0)])
+def test_rest_energy_ratio_is_the_solvers_and_set_by_the_posture(name: str, lo: float, hi: float) -> None:
+    """At the start (rest) the closed-form QP-MD/OSC and QP-MT/OSC ratios of eq. 6.3 equal the
+    ratios of the solvers' own first torques; the two postures give about 13 and about 50."""
+    cfg, robot = load_scenario(SCEN / name)
+    model = RobotModel(robot)
+    snap = model.update(np.array(cfg.initial.q), np.zeros(7), 0.0)
+    task = build_task(cfg.controller.tasks[0], model)
+    task.reset(snap, 0.0)
+    terms = task.compute(snap, 0.0)
+    closed = rest_energy_ratios(snap, terms.J, terms.ddx - terms.dJdq)
+    zero = np.zeros(7)
+
+    def energy(solver: AugmentedProjectorSolver | StrictQPSolver) -> float:
+        tc = solver.solve(snap, 0.0, 1e-3, zero).tau - np.asarray(snap.g)
+        return 0.5 * float(tc @ snap.M_inv @ tc)
+
+    e_osc = energy(AugmentedProjectorSolver(7, [task]))
+    for kind, reg in (("qp_md", {"kind": "md", "damping": 10.0}),
+                      ("qp_mt", {"kind": "mt", "torque_offset": "gravity"})):
+        cfg_qp = StrictQPConfig.model_validate({"regularization": reg})
+        ratio = energy(StrictQPSolver(7, [task], config=cfg_qp)) / e_osc
+        print(f"{name} {kind}: closed form {closed[kind]:.3f}, solvers {ratio:.3f}")
+        assert ratio == pytest.approx(closed[kind], rel=1e-5)
+    assert lo < closed["qp_md"] < hi
+
+
+def test_rotation_b_short(tmp_path: Path) -> None:
+    """From the second posture the measured QP-MD/OSC ratio is about 50 (thesis: about 50)."""
+    e = {}
+    for label, solver in (("osc", OSC), ("qp_md", QP_MD)):
+        report, s = _run("ch6_rotation_b.yaml", tmp_path / label, solver, duration=0.3)
+        assert report["ok"]
+        e[label] = (float(s.e_acc.mean()), float(s.e_acc.max()))
+    mean, peak = e["qp_md"][0] / e["osc"][0], e["qp_md"][1] / e["osc"][1]
+    print(f"rotation_b short: QP-MD/OSC mean {mean:.1f}, peak {peak:.1f}")
+    assert 40.0 < mean < 60.0 and 40.0 < peak < 60.0
 
 
 def _rest_vertical_accelerations(q: np.ndarray, model: RobotModel) -> tuple[float, float]:
@@ -112,17 +163,41 @@ def test_payload_short(tmp_path: Path) -> None:
     assert dz["qp_md"] > 0.01
 
 
+TAU_TOL = 0.05
+"""Margin on the 100 Nm of the true motor torque [Nm]: it carries the simulator's own gravity
+compensation, which differs from the controller model's by a few mNm (measured up to 9 mNm)."""
+
+
 def test_octagon_short(tmp_path: Path) -> None:
-    """The first 1.2 s of the star: DCTS keeps torques within ±100 Nm and the Table 6.1 velocities."""
-    report, s = _run("ch6_octagon.yaml", tmp_path, {"kind": "dcts", "torque_max": 100.0}, duration=1.2)
-    assert report["ok"]
+    """The first 2 s of the star (Fig. 6.5-6.8): the projector with naive ±100 Nm clipping exceeds a
+    Table 6.1 velocity limit (first at 1.55 s in the full run), DCTS keeps every joint position,
+    velocity and torque limit; both keep to the path."""
     cfg, _ = load_scenario(SCEN / "ch6_octagon.yaml")
     jl = cfg.controller.constraints[0]
     v_max = np.array(jl.velocity_max)  # type: ignore[union-attr]
-    assert np.abs(s.tau).max() <= 100.0 + 1e-6
-    assert (np.abs(s.dq) / v_max).max() <= 1.0 + 1e-3
-    d = path_distance(s.x, star_path(cfg))
-    assert d[len(d) // 4:].mean() < 0.02
+    q_min, q_max = np.array(jl.position_min), np.array(jl.position_max)  # type: ignore[union-attr]
+    pts = star_path(cfg)
+    out = {}
+    for label, solver in (("projector_clip", {"kind": "augmented", "torque_clip": 100.0}),
+                          ("dcts", {"kind": "dcts", "torque_max": 100.0})):
+        report, s = _run("ch6_octagon.yaml", tmp_path / label, solver, duration=2.0)
+        assert report["ok"]
+        excess = np.maximum(s.q - q_max, q_min - s.q)
+        out[label] = {
+            "v": float((np.abs(s.dq) / v_max).max()),
+            "tau": float(np.abs(s.tau).max()),
+            # The start lies beyond the limits of joints 2 and 6: no joint may go further out.
+            "q_further": float((excess - excess[0].clip(min=0.0)).max()),
+            "path_mm": 1e3 * float(path_distance(s.x, pts).mean()),
+        }
+    print("octagon short:", json.dumps(out))
+    clip, dcts = out["projector_clip"], out["dcts"]
+    assert clip["v"] > 1.01  # the clipped repulsion no longer holds the velocity box
+    assert clip["tau"] <= 100.0 + TAU_TOL
+    assert dcts["v"] <= 1.0 + 1e-3
+    assert dcts["tau"] <= 100.0 + TAU_TOL
+    assert dcts["q_further"] <= 1e-3 and clip["q_further"] <= 1e-3
+    assert dcts["path_mm"] < 5.0 and clip["path_mm"] < 5.0
 
 
 def test_path_distance_against_points() -> None:
@@ -147,12 +222,18 @@ def test_full_studies(tmp_path: Path, name: str) -> None:
     if name == "rotation":
         ratio = summ["acceleration_energy_ratio_to_osc"]
         assert ratio["qp_md"] > 8.0 and ratio["dcts"] == pytest.approx(1.0, rel=1e-3)
+        assert 40.0 < ratio["qp_md_b"] < 60.0
         assert summ["osc"]["null_kinetic_max_j"] < 1e-2 * summ["qp_mt"]["null_kinetic_max_j"]
     elif name == "payload":
         assert summ["osc"]["vertical"] == "down" and summ["dcts"]["vertical"] == "down"
         assert summ["qp_md"]["vertical"] == "up"
     elif name == "octagon":
-        dc = summ["dcts"]
-        assert max(dc["torque_ratio_max"]) <= 1.0 + 1e-6
+        dc, clip, free = summ["dcts"], summ["projector_clip"], summ["projector"]
+        assert max(dc["torque_ratio_max"]) <= 1.0 + TAU_TOL / 100.0
         assert max(dc["velocity_ratio_max"]) <= 1.0 + 1e-3
         assert dc["position_excess_after_start_max_rad"] <= 1e-3
+        assert max(clip["velocity_ratio_max"]) > 1.01 and clip["velocity_over_limit_s"] > 0.0
+        assert max(clip["torque_ratio_max"]) <= 1.0 + TAU_TOL / 100.0
+        assert max(free["torque_ratio_max"]) > 1.0  # without clipping the star needs more than 100 Nm
+        # The acceleration error grows only where DCTS scales the task (thesis 6.2.1).
+        assert dc["acceleration_error_mean_unscaled_m_s2"] < clip["acceleration_error_mean_m_s2"]

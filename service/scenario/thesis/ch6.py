@@ -41,7 +41,7 @@ from service.config.robot import RobotConfig
 from service.config.scenario import ScenarioConfig, load_scenario
 from service.errors import ConfigError
 from service.model.robot_model import RobotModel
-from service.model.snapshot import FloatArray
+from service.model.snapshot import FloatArray, ModelSnapshot
 from service.scenario.recording import Recording
 from service.scenario.study import StudyEntry, StudyResult
 from service.tasks.factory import build_task
@@ -67,6 +67,7 @@ class Ch6Series:
         dq: True joint velocities (T, n) [rad/s].
         tau: Total motor torque (T, n) [Nm].
         pushed: True where an external wrench acts.
+        scaling: The solver's task scaling factors (T, n_tasks) (1 where a task is realised).
     """
 
     t: FloatArray
@@ -81,6 +82,7 @@ class Ch6Series:
     dq: FloatArray
     tau: FloatArray
     pushed: FloatArray
+    scaling: FloatArray
 
 
 def replay(rec: Recording, scenario: ScenarioConfig, robot: RobotConfig) -> Ch6Series:
@@ -115,7 +117,7 @@ def replay(rec: Recording, scenario: ScenarioConfig, robot: RobotConfig) -> Ch6S
     pushed = np.abs(rec["truth/tau_ext"]).max(axis=1) > PUSH_THRESHOLD
     return Ch6Series(t=t, x=x, error=err, e_acc=rec["acceleration_energy"], e_task=e_task, e_null=e_null,
                      ddx_cmd=ddx_cmd, ddx=ddx, q=q, dq=dq, tau=rec["truth/tau_motor"],
-                     pushed=pushed.astype(float))
+                     pushed=pushed.astype(float), scaling=np.atleast_2d(rec["solver/scaling"].T).T)
 
 
 def _entry_scenario(study: StudyResult, entry: StudyEntry) -> tuple[ScenarioConfig, RobotConfig]:
@@ -178,24 +180,82 @@ def energy_numbers(s: Ch6Series) -> dict[str, float]:
     }
 
 
+def rest_energy_ratios(snap: ModelSnapshot, J: FloatArray, r: FloatArray) -> dict[str, float]:
+    """Acceleration-energy ratios to OSC of one task command at rest, in closed form.
+
+    At ``q̇ = 0`` (``ν = 0``) the strict QP realises ``J q̈ = r`` exactly and its last level picks
+    the null-space part: QP-MD (``min ‖q̈ + D q̇‖ = ‖q̈‖``) takes ``q̈ = J⁺ r`` (Euclidean
+    pseudo-inverse), QP-MT (``min ‖τ - g‖``) takes ``τ_c = (J M⁻¹)⁺ r``, OSC takes
+    ``τ_c = Jᵀ Λ r`` with ``Λ = (J M⁻¹ Jᵀ)⁻¹`` (the minimiser of eq. 6.3). The ratios
+    ``τ_cᵀ M⁻¹ τ_c / rᵀ Λ r`` depend on the posture and on the direction of ``r`` only, not on
+    the gains (they scale ``r``) or on the duration.
+
+    Args:
+        snap: Snapshot at rest.
+        J: Task Jacobian ``J ∈ R^{m×nv}``.
+        r: Task acceleration command ``r ∈ R^m`` (any scale).
+
+    Returns:
+        ``{"qp_md": E_MD / E_OSC, "qp_mt": E_MT / E_OSC}``.
+    """
+    Mi = snap.M_inv
+    lam = np.linalg.inv(J @ Mi @ J.T)
+    e_osc = float(r @ lam @ r)
+    tau_md = snap.M @ (np.linalg.pinv(J) @ r)
+    tau_mt = np.linalg.pinv(J @ Mi) @ r
+    return {"qp_md": float(tau_md @ Mi @ tau_md) / e_osc, "qp_mt": float(tau_mt @ Mi @ tau_mt) / e_osc}
+
+
 def rotation_figures(study: StudyResult, out_dir: Path) -> list[Path]:
-    """Fig. 6.1 (task error, acceleration energy) and Fig. 6.2 (task and null-space kinetic energy)."""
+    """Fig. 6.1 (task error, acceleration energy) and Fig. 6.2 (task and null-space kinetic energy).
+
+    The summary gives, per run, the mean and peak acceleration energy (eq. 6.3 is instantaneous;
+    the mean over the run is its time integral over the duration) and their ratios to the OSC
+    run of the same scenario (the run whose solver is ``augmented``), and per scenario the
+    closed-form ratios at the start (`rest_energy_ratios`).
+    """
     series = _series(study)
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [
-        _pair_figure(series, out_dir / "fig_6_1.png", "Fig. 6.1: 2-D rotation task",
-                     ("error", "orientation error [rad]"), ("e_acc", "acceleration energy ½τᵀM⁻¹τ")),
-        _pair_figure(series, out_dir / "fig_6_2.png", "Fig. 6.2: kinetic energy",
-                     ("e_task", "task-space kinetic energy [J]"),
-                     ("e_null", "null-space kinetic energy [J]")),
-    ]
-    summary: dict[str, Any] = {k: energy_numbers(v[0]) for k, v in series.items()}
-    if "osc" in summary:
-        ref = summary["osc"]["acceleration_energy_mean"]
-        summary["acceleration_energy_ratio_to_osc"] = {
-            k: v["acceleration_energy_mean"] / ref for k, v in summary.items() if isinstance(v, dict)
-            and "acceleration_energy_mean" in v
-        }
+    paths = []
+    groups: dict[str, list[str]] = {}
+    for k, (_, _, sc) in series.items():
+        groups.setdefault(sc.name, []).append(k)
+    for name, labels in groups.items():
+        sub = {k: series[k] for k in labels}
+        tag = "" if name == "ch6_rotation" else "_" + name.removeprefix("ch6_rotation_")
+        paths += [
+            _pair_figure(sub, out_dir / f"fig_6_1{tag}.png", f"Fig. 6.1: 2-D rotation task ({name})",
+                         ("error", "orientation error [rad]"), ("e_acc", "acceleration energy ½τᵀM⁻¹τ")),
+            _pair_figure(sub, out_dir / f"fig_6_2{tag}.png", f"Fig. 6.2: kinetic energy ({name})",
+                         ("e_task", "task-space kinetic energy [J]"),
+                         ("e_null", "null-space kinetic energy [J]")),
+        ]
+    summary: dict[str, Any] = {}
+    for k, (s, _, _) in series.items():
+        summary[k] = {**energy_numbers(s), "acceleration_energy_peak": float(s.e_acc.max())}
+    ratios: dict[str, dict[str, float]] = {}
+    rest: dict[str, dict[str, float]] = {}
+    for name, labels in groups.items():
+        ref = next((k for k in labels if series[k][2].controller.solver.kind == "augmented"), None)
+        sc = series[labels[0]][2]
+        robot = load_scenario(next(r for r in study.config.runs if r.label == labels[0]).scenario)[1]
+        model = RobotModel(robot)
+        task = build_task(sc.controller.tasks[0], model)
+        snap = model.update(np.array(sc.initial.q), np.zeros(model.nv), 0.0)
+        task.reset(snap, 0.0)
+        terms = task.compute(snap, 0.0)
+        rest[name] = rest_energy_ratios(snap, terms.J, terms.ddx - terms.dJdq)
+        if ref is None:
+            continue
+        for k in labels:
+            ratios[k] = {
+                "mean": summary[k]["acceleration_energy_mean"] / summary[ref]["acceleration_energy_mean"],
+                "peak": summary[k]["acceleration_energy_peak"] / summary[ref]["acceleration_energy_peak"],
+                "null_kinetic_max_j": summary[k]["null_kinetic_max_j"],
+            }
+    summary["acceleration_energy_ratio_to_osc"] = {k: v["mean"] for k, v in ratios.items()}
+    summary["energy_ratios_to_osc"] = ratios
+    summary["rest_energy_ratios_closed_form"] = rest
     paths.append(_write_summary(out_dir, "rotation", summary))
     return paths
 
@@ -289,18 +349,33 @@ def path_distance(x: FloatArray, points: FloatArray) -> FloatArray:
 
 def octagon_numbers(s: Ch6Series, scenario: ScenarioConfig, robot: RobotConfig, entry: StudyEntry,
                     limits: dict[str, FloatArray]) -> dict[str, Any]:
-    """Table 6.2 errors, limit maxima and task progress of one octagon run."""
+    """Table 6.2 errors, limit maxima and task progress of one octagon run.
+
+    Besides the means of Table 6.2: the median acceleration error, the mean over the cycles in
+    which the solver did not scale the star task (``s = 1``), the share of scaled cycles, the
+    maxima of ``|q̇| / v_max`` and ``|τ| / τ_max`` per joint, the time spent above a velocity
+    limit (by more than 0.1 %) and the first such time.
+    """
     pts = star_path(scenario)
     d = path_distance(s.x, pts)
     acc_err = np.linalg.norm(s.ddx_cmd - s.ddx, axis=1)
     q_over = np.maximum(s.q - limits["q_max"], limits["q_min"] - s.q).max(axis=0)
-    v_ratio = (np.abs(s.dq) / limits["v_max"]).max(axis=0)
+    v_rel = np.abs(s.dq) / limits["v_max"]
+    v_ratio = v_rel.max(axis=0)
     t_ratio = (np.abs(s.tau) / limits["tau_max"]).max(axis=0)
     reached = np.linalg.norm(s.x[:, None, :] - pts[None], axis=2).min(axis=0) <= 2e-3
+    unscaled = s.scaling[:, 0] >= 1.0 - 1e-6
+    over = (v_rel > 1.001).any(axis=1)
+    dt = float(np.median(np.diff(s.t))) if len(s.t) > 1 else 0.0
     return {
         "ok": entry.report["ok"],
         "position_error_mean_m": float(d.mean()),
         "acceleration_error_mean_m_s2": float(acc_err.mean()),
+        "acceleration_error_median_m_s2": float(np.median(acc_err)),
+        "acceleration_error_mean_unscaled_m_s2": float(acc_err[unscaled].mean()) if unscaled.any() else None,
+        "scaled_share": float(1.0 - unscaled.mean()),
+        "velocity_over_limit_s": float(over.sum() * dt),
+        "velocity_first_over_limit_s": float(s.t[over][0]) if over.any() else None,
         "position_excess_max_rad": q_over.tolist(),
         "position_excess_after_start_max_rad": float(
             (np.maximum(s.q - limits["q_max"], limits["q_min"] - s.q)
