@@ -53,7 +53,8 @@ def write_figures(rec: Recording, robot: RobotConfig, evaluator: TruthEvaluator,
     fig, axes = _joint_grid(n)
     for j, ax in enumerate(axes.flat[:n]):
         ax.plot(t, np.degrees(dq[:, j]), lw=1.2, label="true")
-        ax.plot(t, np.degrees(rec["estimated/dq"][:, j]), lw=0.8, ls=":", label="estimated")
+        if "estimated/dq" in rec:  # runs across processes record the ground truth only
+            ax.plot(t, np.degrees(rec["estimated/dq"][:, j]), lw=0.8, ls=":", label="estimated")
         ax.axhline(np.degrees(lim.velocity_max[j]), color="k", ls="--", lw=0.8)
         ax.axhline(-np.degrees(lim.velocity_max[j]), color="k", ls="--", lw=0.8)
         ax.set_title(f"joint {j + 1} [deg/s]", fontsize=9)

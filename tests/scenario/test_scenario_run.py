@@ -113,4 +113,4 @@ def test_demo_writes_rrd_and_pngs(tmp_path, capsys):
     from rerun.chunk import RrdReader
 
     entities = {chunk.entity_path for chunk in RrdReader(str(rrd)).stream()}
-    assert {"/joints/q", "/joints/tau_ext_estimate", "/world/robot/skeleton"} <= entities
+    assert {"/iiwa/joints/q", "/iiwa/joints/tau_ext", "/world/iiwa/skeleton"} <= entities
