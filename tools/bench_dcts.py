@@ -10,14 +10,23 @@ acceleration (semi-implicit Euler at 1 kHz), so the problem changes every cycle 
 - torque limits ±100 Nm (Table 6.1).
 
 The real task and constraint classes of the project are used when they import, else simple
-stand-ins (the output says which). Usage::
+stand-ins (the output says which).
+
+The machine may be shared: every run also times the model update inside the same cycles
+(``model p50``) and reports each solver's p50 and p99 as a ratio to it (``p50 / model``), which
+moves much less with the load than the absolute times; the output starts with the load average.
+``--rounds 2`` runs the whole table twice, interleaved, to show the spread. ``--gc-freeze``
+moves the objects that exist after set-up out of the collector's reach (``gc.freeze``), as a
+real-time process would after start-up; without it, collections land in some cycles. Usage::
 
     .venv/bin/python tools/bench_dcts.py [--cycles 3000] [--cpu 1] [--solvers dcts,qp_strict]
+        [--rounds 1] [--gc-freeze]
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import time
 from collections.abc import Callable
@@ -160,20 +169,19 @@ def make_solvers(nv: int, tasks: list[Task], cons: list[Constraint]) -> dict[str
 
     out: dict[str, Callable[[], Solver]] = {
         "dcts": lambda: DCTSSolver(nv, tasks, cons, config=DCTSConfig(torque_max=TORQUE)),
-        "qp_weighted (QP-MD)": lambda: WeightedQPSolver(
-            nv, tasks, cons, config=WeightedQPConfig(torque_max=TORQUE)
-        ),
-        "qp_weighted (QP-MT)": lambda: WeightedQPSolver(
-            nv,
-            tasks,
-            cons,
-            config=WeightedQPConfig.model_validate({"torque_max": TORQUE, "regularization": {"kind": "mt"}}),
-        ),
-        "qp_strict (QP-MD)": lambda: StrictQPSolver(
-            nv, tasks, cons, config=StrictQPConfig(torque_max=TORQUE)
-        ),
         "ghc (QP-MD)": lambda: GHCSolver(nv, tasks, cons, config=GHCConfig(torque_max=TORQUE)),
     }
+
+    def weighted(reg: dict[str, Any]) -> Callable[[], Solver]:
+        return lambda: WeightedQPSolver(nv, tasks, cons, config=WeightedQPConfig.model_validate(reg))
+
+    def strict(reg: dict[str, Any]) -> Callable[[], Solver]:
+        return lambda: StrictQPSolver(nv, tasks, cons, config=StrictQPConfig.model_validate(reg))
+
+    for kind in ("md", "mt", "ma"):
+        reg = {"torque_max": TORQUE, "regularization": {"kind": kind}}
+        out[f"qp_weighted (QP-{kind.upper()})"] = weighted(reg)
+        out[f"qp_strict (QP-{kind.upper()})"] = strict(reg)
     try:
         from service.solvers.augmented import AugmentedProjectorSolver
 
@@ -196,6 +204,7 @@ def run(
     tau_ext = np.zeros(model.nv)
     warm = 300
     times = np.zeros(cycles)
+    model_us = np.zeros(cycles)
     qp_us = np.zeros(cycles)
     iters = np.zeros(cycles)
     scaled = active = failures = relaxed = 0
@@ -204,6 +213,7 @@ def run(
         t = k * DT
         start = time.perf_counter()
         snap = model.update(q, dq, t)
+        mid = time.perf_counter()
         try:
             res = solver.solve(snap, t, DT, tau_ext)
         except SolverError:  # as the controller: count it and brake (gravity plus damping)
@@ -219,16 +229,21 @@ def run(
         if k >= warm:
             i = k - warm
             times[i] = (stop - start) * 1e6
+            model_us[i] = (mid - start) * 1e6
             qp_us[i] = getattr(solver, "qp_us", np.nan)
             iters[i] = res.diag.iterations
             scaled += int((res.diag.scaling < 1.0 - 1e-6).any())
             relaxed += int(bool(getattr(solver, "relaxed_active", False)))
             active += int(res.diag.active.any())
             tau_max_seen = max(tau_max_seen, float(np.abs(res.tau).max()))
+    model_p50 = float(np.percentile(model_us, 50))
     return {
         "solver": name,
         "p50": float(np.percentile(times, 50)),
         "p99": float(np.percentile(times, 99)),
+        "model_p50": model_p50,
+        "p50_ratio": float(np.percentile(times, 50)) / model_p50,
+        "p99_ratio": float(np.percentile(times, 99)) / model_p50,
         "max": float(times.max()),
         "qp_p50": float(np.nanpercentile(qp_us, 50)) if np.isfinite(qp_us).any() else float("nan"),
         "iters": float(iters.mean()),
@@ -245,6 +260,8 @@ def main() -> None:
     parser.add_argument("--cycles", type=int, default=3000)
     parser.add_argument("--cpu", type=int, default=None, help="pin the process to this CPU")
     parser.add_argument("--solvers", default="", help="comma-separated name prefixes (default: all)")
+    parser.add_argument("--rounds", type=int, default=1, help="run the whole table this many times")
+    parser.add_argument("--gc-freeze", action="store_true", help="gc.freeze() after set-up")
     args = parser.parse_args()
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
@@ -254,27 +271,38 @@ def main() -> None:
         tasks, cons, kind = real_stack(model, p0)
     except ImportError:
         tasks, cons, kind = standin_stack(model, p0)
+    load = os.getloadavg()
     print(f"iiwa14, {args.cycles} cycles at 1 kHz after 300 warm-up cycles; {kind}")
     rows = (sum(t.dim for t in tasks), sum(c.dim for c in cons), model.nv)
     print("rows: {} task rows, {} constraint rows, {} torque rows".format(*rows))
+    print(f"load average at start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs; "
+          f"cpu pinned: {args.cpu}; gc frozen: {args.gc_freeze}")
     print()
     print(
-        "| solver | p50 [µs] | p99 [µs] | max [µs] | QP p50 [µs] | QP iterations (mean) "
-        "| cycles with active rows | cycles with s < 1 | DCTS relaxed cycles | max abs τ [Nm] "
-        "| failed cycles |"
+        "| solver | p50 [µs] | p99 [µs] | max [µs] | model p50 [µs] | p50 / model | p99 / model "
+        "| QP p50 [µs] | QP iterations (mean) | cycles with active rows | cycles with s < 1 "
+        "| DCTS relaxed cycles | max abs τ [Nm] | failed cycles |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     wanted = [s for s in args.solvers.split(",") if s]
-    for name, factory in make_solvers(model.nv, tasks, cons).items():
-        if wanted and not any(name.startswith(w) for w in wanted):
-            continue
-        r = run(name, factory, model, tasks, args.cycles)
-        cells = [
-            r["solver"], f"{r['p50']:.0f}", f"{r['p99']:.0f}", f"{r['max']:.0f}", f"{r['qp_p50']:.0f}",
-            f"{r['iters']:.1f}", f"{100 * r['active']:.0f} %", f"{100 * r['scaled']:.0f} %",
-            f"{100 * r['relaxed']:.0f} %", f"{r['tau']:.1f}", str(r["failures"]),
-        ]
-        print("| " + " | ".join(cells) + " |")
+    if args.gc_freeze:
+        gc.collect()
+        gc.freeze()
+    for _ in range(args.rounds):
+        for name, factory in make_solvers(model.nv, tasks, cons).items():
+            if wanted and not any(name.startswith(w) for w in wanted):
+                continue
+            r = run(name, factory, model, tasks, args.cycles)
+            cells = [
+                r["solver"], f"{r['p50']:.0f}", f"{r['p99']:.0f}", f"{r['max']:.0f}",
+                f"{r['model_p50']:.1f}", f"{r['p50_ratio']:.1f}", f"{r['p99_ratio']:.1f}",
+                f"{r['qp_p50']:.0f}", f"{r['iters']:.1f}", f"{100 * r['active']:.0f} %",
+                f"{100 * r['scaled']:.0f} %", f"{100 * r['relaxed']:.0f} %", f"{r['tau']:.1f}",
+                str(r["failures"]),
+            ]
+            print("| " + " | ".join(cells) + " |", flush=True)
+    load = os.getloadavg()
+    print(f"\nload average at end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
 
 
 if __name__ == "__main__":

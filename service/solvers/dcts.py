@@ -62,8 +62,14 @@ from service.config.base import StrictModel
 from service.constraints.base import Constraint
 from service.errors import ConfigError, SolverError
 from service.model.snapshot import FloatArray, ModelSnapshot
-from service.solvers import _lapack as lapack
-from service.solvers.qp_common import AugmentedProjectors, DenseQP, ProxQPSettings, QPOptions, QPSolverBase
+from service.solvers.qp_common import (
+    AugmentedProjectors,
+    DenseQP,
+    ProxQPSettings,
+    QPOptions,
+    QPSolverBase,
+    eigvalsh,
+)
 from service.solvers.singular import SingularityConfig
 from service.tasks.base import Task
 
@@ -186,8 +192,9 @@ class DCTSSolver(QPSolverBase):
         self.projectors = AugmentedProjectors(n, [self.tasks[i].dim for i in self.op], cfg.rank_threshold)
         self.scaling = np.ones(p)
         self.rank_loss = False
-        self._Hq = np.zeros((n, n))
-        self._gq = np.zeros(n)
+        self._Hq = np.zeros((n, n))  # np.dot needs a contiguous output (joint-space objective)
+        self._Hq_qp = self.qp.H[:n, :n]  # the q̈_τ blocks of the objective, views
+        self._gq_qp = self.qp.g[:n]
         self._MiJT = np.zeros((n, self.m_eq))
         self._G = np.zeros((self.m_eq, self.m_eq))
         self._eq_slices = []
@@ -195,8 +202,13 @@ class DCTSSolver(QPSolverBase):
         for i in self.op:
             self._eq_slices.append(slice(off, off + self.tasks[i].dim))
             off += self.tasks[i].dim
+        # Where -ẍᵢ goes in A (row of each task coordinate, column of its sᵢ).
+        self._s_rows = np.arange(self.m_eq)
+        self._s_cols = np.zeros(self.m_eq, dtype=np.intp)
+        self._nddx = np.zeros(self.m_eq)
         for j, sl in enumerate(self._eq_slices):
             self._Wrow[sl] = cfg.relaxed.weight * cfg.scaling_ratio ** (p - 1 - j)
+            self._s_cols[sl] = n + j
         qp = self.qp
         # Constant parts: the s rows of the inequalities and the s block of the objective.
         s_lo = -math.inf if cfg.scaling_min is None else cfg.scaling_min
@@ -218,7 +230,7 @@ class DCTSSolver(QPSolverBase):
         J = self.task_rows.J[: self.m_eq]  # the operational tasks are the first rows
         np.dot(snap.M_inv, J.T, out=self._MiJT)
         np.dot(J, self._MiJT, out=self._G)
-        return bool(lapack.eigh(self._G)[0][0] > self.config.rank_threshold)
+        return bool(eigvalsh(self._G)[0] > self.config.rank_threshold)
 
     def _solve_qp(self, snap: ModelSnapshot, t: float, dt: float) -> FloatArray:
         cfg = self.config
@@ -254,23 +266,20 @@ class DCTSSolver(QPSolverBase):
             # Uᵢ = I: the rows are the operational tasks' rows (the first ``me`` rows of the stack).
             A[:, :n] = tb.J[:me]
             np.negative(tb.drift[:me], out=b)
-            for j, sl in enumerate(self._eq_slices):
-                A[sl, n + j] = -tb.ddx[sl]
-        H, g = qp.H, qp.g
-        Hq, gq = self._Hq, self._gq
+            np.negative(tb.ddx[:me], out=self._nddx)
+            A[self._s_rows, self._s_cols] = self._nddx
+        Hq, gq = self._Hq_qp, self._gq_qp
         gam = cfg.energy_scale
         if self.joint_objective:
             ts = tb.slices[-1]
             Jk = tb.J[ts]
-            np.dot(Jk.T, Jk, out=Hq)
-            Hq *= 2.0 * gam
-            np.dot(Jk.T, tb.target[ts], out=gq)
+            np.dot(Jk.T, Jk, out=self._Hq)
+            np.multiply(self._Hq, 2.0 * gam, out=Hq)
+            np.dot(tb.target[ts], Jk, out=gq)
             gq *= -2.0 * gam
         else:
             np.multiply(snap.M, 2.0 * gam, out=Hq)
             np.multiply(snap.nu, 2.0 * gam, out=gq)
-        H[:n, :n] = Hq
-        g[:n] = gq
         self._fill_inequalities(qp, None, snap.M)
         diag = self.result.diag
         self.relaxed_active = False
@@ -314,10 +323,10 @@ class DCTSSolver(QPSolverBase):
         np.multiply(A[:, :n], self._Wrow[:, None], out=self._WJ)
         np.dot(A[:, :n].T, self._WJ, out=rq.H)
         rq.H *= 2.0
-        rq.H += self._Hq
+        rq.H += self._Hq_qp
         np.dot(self._WJ.T, self._rr, out=rq.g)
         rq.g *= -2.0
-        rq.g += self._gq
+        rq.g += self._gq_qp
         self._fill_inequalities(rq, None, snap.M)
         try:
             x = rq.solve()

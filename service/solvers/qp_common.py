@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 import time
 from abc import abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Literal
 
 import numpy as np
@@ -195,6 +195,32 @@ class RegularizationConfig(StrictModel):
         return value
 
 
+# ---------------------------------------------------------------------------------- small LAPACK
+
+
+def _public_eigvalsh(A: FloatArray) -> FloatArray:
+    return np.asarray(np.linalg.eigvalsh(A), dtype=np.float64)
+
+
+eigvalsh: Callable[[FloatArray], FloatArray] = _public_eigvalsh
+"""Eigenvalues (ascending) of a symmetric matrix, lower triangle read (per-cycle path: the
+generalised ufunc ``numpy.linalg.eigvalsh`` wraps is called directly when it passes a self-test,
+about 2.6 µs against 4.9 µs for the eigenvectors too on 5×5)."""
+
+try:  # pragma: no branch - depends on the numpy build
+    from numpy.linalg import _umath_linalg as _ul
+
+    def _fast_eigvalsh(A: FloatArray) -> FloatArray:
+        w: FloatArray = _ul.eigvalsh_lo(A, signature="d->d")
+        return w
+
+    _T = np.array([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]])
+    if np.allclose(_fast_eigvalsh(_T), np.linalg.eigvalsh(_T), atol=1e-12):
+        eigvalsh = _fast_eigvalsh
+except (ImportError, AttributeError, TypeError, ValueError):  # pragma: no cover
+    pass
+
+
 # ---------------------------------------------------------------------------------- ProxSuite
 
 
@@ -293,28 +319,32 @@ class DenseQP:
         start = time.perf_counter()
         cold = self._fresh
         self._run(cold)
-        info = qp.results.info
-        if info.status != _STATUS_OK and not cold and self._cold_retry:
+        res = qp.results
+        info = res.info
+        status = info.status
+        if status != _STATUS_OK and not cold and self._cold_retry:
             self.retries += 1
             self._run(True)
-            info = qp.results.info
+            res = qp.results
+            info = res.info
+            status = info.status
         self.solve_us = (time.perf_counter() - start) * 1e6
-        res = qp.results
         self.iterations = int(info.iter)
-        if info.status != _STATUS_OK:
+        if status != _STATUS_OK:
             self._fresh = True
             raise SolverError(
-                f"{self.name}: QP not solved ({info.status.name}) after {self.iterations} iterations, "
+                f"{self.name}: QP not solved ({status.name}) after {self.iterations} iterations, "
                 f"primal residual {info.pri_res:.3g}, dual residual {info.dua_res:.3g}"
             )
-        x = res.x
-        if not np.isfinite(x).all():
+        x = self.x
+        np.copyto(x, res.x)
+        # One dot product is NaN/inf when any entry is (or when |x| > 1e154, also an error here).
+        if not math.isfinite(float(np.dot(x, x))):
             self._fresh = True
             raise SolverError(f"{self.name}: QP returned a non-finite solution")
-        np.copyto(self.x, x)
         if self.n_in:
             np.copyto(self.z, res.z)
-        return self.x
+        return x
 
 
 # ---------------------------------------------------------------------------------- rows
@@ -346,6 +376,8 @@ class ConstraintBlock:
         self.ddc_min = np.full(m, -np.inf)
         self.ddc_max = np.full(m, np.inf)
         self.drift = np.zeros(m)
+        self._Ja = np.zeros(m)
+        self._ok = np.zeros(m, dtype=bool)
         self.slices: list[slice] = []
         k = 0
         for c in self.constraints:
@@ -371,13 +403,18 @@ class ConstraintBlock:
             self.drift[sl] = rows.dJdq
             self.ddc_min[sl] = rows.ddc_min
             self.ddc_max[sl] = rows.ddc_max
-        self.drift += self.J @ a_ext
-        np.subtract(self.ddc_min, self.drift, out=self.lo)
-        np.subtract(self.ddc_max, self.drift, out=self.hi)
-        # One comparison catches an empty box and any NaN/inf that reached the rows (a non-finite
-        # J_c entry propagates through J_c M⁻¹ τ_ext into the drift, NaN compares False).
-        if not np.all(self.lo <= self.hi) or not math.isfinite(float(self.drift.sum())):
-            bad = np.flatnonzero(~(self.lo <= self.hi)).tolist()
+        drift = self.drift
+        np.dot(self.J, a_ext, out=self._Ja)
+        drift += self._Ja
+        np.subtract(self.ddc_min, drift, out=self.lo)
+        np.subtract(self.ddc_max, drift, out=self.hi)
+        # One comparison catches an empty box and any NaN that reached the bounds (NaN compares
+        # False); the drift's dot product catches a non-finite J_c (through J_c M⁻¹ τ_ext) or
+        # J̇_c q̇ that an infinite bound would hide.
+        ok = self._ok
+        np.less_equal(self.lo, self.hi, out=ok)
+        if not ok.all() or not math.isfinite(float(np.dot(drift, drift))):
+            bad = np.flatnonzero(~ok).tolist()
             raise SolverError(f"constraint box empty or not finite at rows {bad or 'drift'}")
 
 
@@ -413,6 +450,7 @@ class TaskBlock:
         self.ddx = np.zeros(m)
         self.drift = np.zeros(m)
         self.target = np.zeros(m)
+        self._Jflat = self.J.reshape(-1)  # a view: one dot product checks every entry of J
         self.slices: list[slice] = []
         k = 0
         for t in self.tasks:
@@ -455,7 +493,10 @@ class TaskBlock:
             self.drift[sl] = terms.dJdq
             if compensate and not self.joint_space[i]:
                 self.drift[sl] += terms.J @ a_ext
-        if not math.isfinite(float(self.J.sum()) + float(self.ddx.sum()) + float(self.drift.sum())):
+        # r = ẍ - drift is NaN/inf when an entry of ẍ or of the drift is (inf - inf = NaN).
+        np.subtract(self.ddx, self.drift, out=self.target)
+        Jf, r = self._Jflat, self.target
+        if not math.isfinite(float(np.dot(Jf, Jf)) + float(np.dot(r, r))):
             raise SolverError("task terms are not finite")
         if resolve_iwis and self.any_iwis:
             Mi = snap.M_inv
@@ -467,7 +508,7 @@ class TaskBlock:
                     np.dot(Mi, self.J[sl].T, out=MiJT)
                     np.dot(self.J[sl], MiJT, out=G)
                     self.iwis_acceleration(i, G)
-        np.subtract(self.ddx, self.drift, out=self.target)
+            np.subtract(self.ddx, self.drift, out=self.target)
 
     def iwis_acceleration(self, i: int, G: FloatArray) -> None:
         """Resolve task ``i``'s IWIS acceleration ``ẍ_d + G (K e + D ė)`` into ``ddx`` (not ``target``).
@@ -636,6 +677,8 @@ class QPSolverBase(Solver):
         self.solve_us = 0.0
         self._h = np.zeros(n)
         self._v = np.zeros(max(n, self.rows.m))
+        self._gap_lo = np.zeros(max(n, self.rows.m))
+        self._gap_hi = np.zeros(max(n, self.rows.m))
 
     def solve(self, snap: ModelSnapshot, t: float, dt: float, tau_ext: FloatArray) -> SolverResult:
         """Compute the torque for this cycle.
@@ -654,7 +697,7 @@ class QPSolverBase(Solver):
             SolverError: If a QP is infeasible or fails, or the rows are not finite.
         """
         start = time.perf_counter()
-        if tau_ext.shape != (self.nv,) or not math.isfinite(float(tau_ext.sum())):
+        if tau_ext.shape != (self.nv,) or not math.isfinite(float(np.dot(tau_ext, tau_ext))):
             check_shape("tau_ext", tau_ext, (self.nv,))
             raise SolverError(f"{self.name}: tau_ext is not finite")
         res = self.result
@@ -674,7 +717,7 @@ class QPSolverBase(Solver):
         np.dot(snap.M, ddq, out=res.tau)
         res.tau += self._h
         np.add(ddq, self.a_ext, out=res.ddq)
-        if not math.isfinite(float(res.tau.sum())):
+        if not math.isfinite(float(np.dot(res.tau, res.tau))):
             raise SolverError(f"{self.name}: non-finite torque")
         self._mark_active(snap, ddq)
         self.solve_us = (time.perf_counter() - start) * 1e6
@@ -694,16 +737,21 @@ class QPSolverBase(Solver):
         m = self.rows.m
         active = self.result.diag.active
         if m:
-            v = self._v[:m]
+            v, lo, hi = self._v[:m], self._gap_lo[:m], self._gap_hi[:m]
             np.dot(self.rows.J, ddq, out=v)
             # Active: within tol of a bound (distance to the nearer bound, inf for inactive rows).
-            gap = np.minimum(v - self.rows.lo, self.rows.hi - v)
-            np.less_equal(gap, tol, out=active, casting="unsafe")
-        vt = self._v[: self.nv]
-        np.dot(snap.M, ddq, out=vt)
-        ttol = 1e3 * tol
-        gap = np.minimum(vt - self.tau_lo, self.tau_hi - vt)
-        np.less_equal(gap, ttol, out=self.torque_active, casting="unsafe")
+            np.subtract(v, self.rows.lo, out=lo)
+            np.subtract(self.rows.hi, v, out=hi)
+            np.minimum(lo, hi, out=lo)
+            np.less_equal(lo, tol, out=active, casting="unsafe")
+        # The torque rows bound M q̈_τ = τ - ν - g, i.e. τ itself within [τ_min, τ_max].
+        n = self.nv
+        tau = self.result.tau
+        lo, hi = self._gap_lo[:n], self._gap_hi[:n]
+        np.subtract(tau, self.tau_min, out=lo)
+        np.subtract(self.tau_max, tau, out=hi)
+        np.minimum(lo, hi, out=lo)
+        np.less_equal(lo, 1e3 * tol, out=self.torque_active, casting="unsafe")
 
     # helpers shared by the subclasses -------------------------------------------------
 

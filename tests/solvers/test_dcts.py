@@ -312,3 +312,69 @@ def test_config_round_trip() -> None:
     assert cfg.scaling_min == -5.0
     with pytest.raises(ValueError, match="scaling_ratio"):
         DCTSConfig.model_validate({"scaling_ratio": 0.5})
+
+
+def _angle(a: FloatArray, b: FloatArray) -> float:
+    """Angle between two vectors [rad]."""
+    c = float(a @ b) / (float(np.linalg.norm(a)) * float(np.linalg.norm(b)))
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+@pytest.mark.parametrize(
+    "bound",
+    [
+        2.0,
+        1.1,
+        pytest.param(
+            1.0 + 1e-3,
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="known: a limit along the task direction within 1 % of binding makes the exact "
+                "problem degenerate (the row is a combination of the task rows and s <= 1); ProxSuite "
+                "then reports it primal infeasible and the cycle takes the relaxed fallback "
+                "(s ≈ 0.996-0.999, limits kept)",
+            ),
+        ),
+        0.5,
+        0.0,
+        -0.4,
+    ],
+)
+def test_scaling_factor_follows_an_acceleration_limit_along_the_task(
+    model: RobotModel, rng: np.random.Generator, bound: float
+) -> None:
+    """A limit on the tcp acceleration along the commanded direction ``u = ẍ/‖ẍ‖``,
+    ``uᵀ ẍ_real <= bound ‖ẍ‖``: the known solution is ``s = min(1, bound)``. So ``s = 1`` while the
+    limit leaves the task feasible (row inactive), ``0 < s < 1`` for a smaller bound, ``s = 0``
+    (stop accelerating) and ``s < 0`` (decelerate: at acceleration level the scaled task turns
+    round, thesis 6.1.1) when the limit demands it; in every case the real task acceleration is
+    ``s ẍ``, on the line of ``ẍ`` (angle 0, or π for ``s < 0``)."""
+    task = FrameTask("position", "tcp", [0, 1, 2], 7)
+    angles = []
+    for _ in range(5):
+        q, dq = random_state(model, rng)
+        snap = model.update(q, 0.2 * dq)
+        fs = snap.frame("tcp")
+        task.ddx = 4.0 * rng.normal(size=3)
+        norm = float(np.linalg.norm(task.ddx))
+        u = task.ddx / norm
+        # uᵀ (J q̈ + J̇ q̇) <= bound ‖ẍ‖; FixedBox rows have no drift, so it goes into the bound.
+        row = (u @ fs.J[:3])[None, :]
+        box = FixedBox("along", row, [-np.inf], [bound * norm - float(u @ fs.dJdq[:3])])
+        solver = DCTSSolver(7, [task], [box], config=DCTSConfig(torque_max=300.0))
+        res = solver.solve(snap, 0.0, DT, ZERO)
+        s = float(res.diag.scaling[0])
+        assert not solver.relaxed_active
+        assert s == pytest.approx(min(1.0, bound), abs=1e-6)
+        assert bool(res.diag.active[0]) == (bound < 1.0)
+        achieved = task_acc(snap, task, aba(model, snap, res.tau))
+        np.testing.assert_allclose(achieved, s * task.ddx, atol=1e-6 * norm)
+        if abs(s) > 1e-3:
+            angle = _angle(achieved, task.ddx)
+            angles.append(angle)
+            assert min(angle, np.pi - angle) < 1e-6
+            assert (angle < 1e-6) == (s > 0.0)
+        if bound >= 1.0:  # feasible: the solution is the unconstrained projector torque
+            ref, _ = algorithm1(snap, [task])
+            assert rel(res.tau, ref, snap) <= 1e-6
+    print(f"bound {bound}: s = {min(1.0, bound)}, angles to ẍ [rad]: {np.round(angles, 9).tolist()}")
