@@ -3,6 +3,6 @@ description: Thesis Table 5.3 - TIMC scans without interaction on the smooth and
 runs:
   - {label: smooth, scenario: ../scenarios/ch5_scan_smooth.yaml}
   - {label: noisy, scenario: ../scenarios/ch5_scan_noisy.yaml}
-  - {label: smooth_dcts, scenario: ../scenarios/ch5_scan_smooth.yaml, overrides: {controller.solver: {kind: dcts}, "controller.tasks[1].impedance": osc}}
-  - {label: noisy_dcts, scenario: ../scenarios/ch5_scan_noisy.yaml, overrides: {controller.solver: {kind: dcts}, "controller.tasks[1].impedance": osc}}
+  - {label: smooth_dcts, scenario: ../scenarios/ch5_scan_smooth.yaml, overrides: {controller.solver: {kind: dcts}}}
+  - {label: noisy_dcts, scenario: ../scenarios/ch5_scan_noisy.yaml, overrides: {controller.solver: {kind: dcts}}}
 figures: ["service.scenario.thesis.ch5:table_5_3"]

@@ -25,20 +25,29 @@ def _run(name: str, tmp: Path, **overrides: object):  # type: ignore[no-untyped-
 
 
 def test_smooth_scan_short(tmp_path: Path) -> None:
-    """Approach at s_int, transition, then waypoints at s_tr (first 2.5 s of the scan)."""
+    """Approach at s_int, transition along S(r), then waypoints at s_tr (first 2.5 s of the scan)."""
     report, s = _run("ch5_scan_smooth.yaml", tmp_path, duration=2.5)
     assert report["ok"]
     summ = summarize_timc(s, {})
-    print("short smooth:", {k: summ[k] for k in ("waypoints_reached", "kinetic_max_j",
+    free = s.t > 0.2  # after the start from rest
+    trans = free & (s.mode == 2)
+    follow = np.abs(s.speed[trans] - s.s_max[trans])
+    print("short smooth:", {k: summ[k] for k in ("waypoints_reached", "kinetic_max_j", "speed_max",
                                                  "speed_median_trajectory_free",
-                                                 "speed_median_interaction_free")})
+                                                 "speed_median_interaction_free")},
+          f"transition |speed - S(r)| max {follow.max():.4f} m/s")
     assert s.mode[0] == 1 and np.any(s.mode == 2) and np.any(s.mode == 3)
-    assert summ["speed_median_interaction_free"] == pytest.approx(0.048, abs=2e-3)
-    assert summ["speed_median_trajectory_free"] == pytest.approx(0.08, abs=4e-3)
+    # saturation at s_int outside r_e and at s_tr inside r_i, S(r) followed in between
+    inter = free & (s.mode == 1)
+    assert np.all(np.abs(s.speed[inter] - 0.048) < 1e-3)
+    assert summ["speed_median_trajectory_free"] == pytest.approx(0.08, abs=2e-3)
+    assert np.all(s.speed[free] < 0.08 * 1.03)
+    assert follow.max() < 0.01  # measured 7 mm/s: the speed lags S(r) by about 1/D = 25 ms
     assert summ["waypoints_reached"] > 60
     reached = int(s.index.max())
     d = s.waypoint_distances()[:reached]
     assert d.max() < 0.012  # every passed waypoint within r_d
+    assert summ["kinetic_max_j"] < 0.15
 
 
 @pytest.mark.long
@@ -48,9 +57,10 @@ def test_smooth_scan_full(tmp_path: Path) -> None:
     print("full smooth:", summ)
     assert report["ok"] and summ["waypoints_reached"] == 400 and not np.isnan(s.finished_t)
     assert summ["max_waypoint_distance_m"] < 0.012
-    # measured 0.168 J (tool axes filtered with σ = 20 mm): above the thesis's 0.15 J; about
-    # 0.1 J of it is null-space motion (joints 1, 3, 5) while the tool axis precesses
-    assert summ["kinetic_max_j"] < 0.2
+    # measured 0.103 J with the inertia-weighted joint damper (0.167 J with a joint posture,
+    # 0.22 J with a uniform damper: the heavy joints 1 and 3 take the null-space motion)
+    assert summ["kinetic_max_j"] < 0.15
+    assert summ["speed_max"] < 0.08 * 1.03
 
 
 @pytest.mark.long

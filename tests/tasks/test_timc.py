@@ -209,6 +209,51 @@ def test_pull_energy_bounded_and_resumes() -> None:
     assert base_gain > 0.1 and base_gain > 3 * max(ep_gain, 0.0)
 
 
+def _hand_pull(task: TimcTask, d: float, T: float, dt: float = 1e-3) -> dict[str, np.ndarray]:
+    """A hand moves the unit-mass point from rest at 0.1 m/s sideways (+y) to distance ``d``
+    from t = 1 s, then lets go; the task law drives it otherwise."""
+    x, v = np.zeros(3), np.zeros(3)
+    task.reset(_Snap(x, v), 0.0)  # type: ignore[arg-type]
+    t1 = 1.0 + d / 0.1
+    ep, mode, y = [], [], []
+    for k in range(int(T / dt)):
+        t = k * dt
+        a = task.compute(_Snap(x.copy(), v.copy()), t).ddx[:3].copy()  # type: ignore[arg-type]
+        if 1.0 <= t < t1:
+            v[:] = (0.0, 0.1, 0.0)
+        else:
+            v += dt * a
+        x += dt * v
+        ep.append(task.potential_energy)
+        mode.append(int(task.mode))
+        y.append(x[1])
+    return {"ep": np.array(ep), "mode": np.array(mode), "y": np.array(y)}
+
+
+def test_pull_energy_does_not_grow_with_pull_distance() -> None:
+    """Pulled 0.05, 0.1 and 0.2 m off the path: the scaled spring's energy gain stays below the
+    linear bound ½ D s_int d (eq. 5.8); the fixed, time-indexed spring gains more than ½ K d²."""
+    pts = np.column_stack([np.linspace(0, 0.3, 61), np.zeros(61), np.zeros(61)])
+    gains, base_gains = [], []
+    for d in (0.05, 0.1, 0.2):
+        t1 = 1.0 + d / 0.1
+        win = slice(1000, int((t1 + 0.2) / 1e-3))
+        timc = _hand_pull(_task(pts), d, t1 + 7.0)
+        base = _hand_pull(_task(pts, law="time_indexed"), d, t1 + 0.2)
+        gains.append(float(timc["ep"][win].max() - timc["ep"][1000]))
+        base_gains.append(float(base["ep"][win].max() - base["ep"][1000]))
+        assert abs(timc["y"][int(t1 / 1e-3) - 1] - d) < 2e-3
+        assert np.any(timc["mode"][win] == TimcMode.INTERACTION)  # pulled out of the zone
+        assert timc["mode"][-1] == TimcMode.DONE  # resumed and completed
+        assert gains[-1] <= 0.5 * 40.0 * S_INT * d + 1e-3  # linear bound of eq. 5.8
+        assert base_gains[-1] >= 0.5 * 400.0 * d * d  # at least the fixed spring's ½ K d²
+    print("pull distance [m]: 0.05 0.1 0.2 | TIMC E_p gain [J/kg]:", np.round(gains, 4),
+          "| time-indexed fixed K:", np.round(base_gains, 3))
+    # the baseline grows (quadratically) with the distance, the TIMC gain stays small
+    assert base_gains[0] < base_gains[1] < base_gains[2] and base_gains[2] > 3.0 * base_gains[1]
+    assert max(gains) < 0.1 * base_gains[0]
+
+
 def test_held_duration_does_not_matter() -> None:
     pts = np.column_stack([np.linspace(0, 0.2, 41), np.zeros(41), np.zeros(41)])
     finals = []
