@@ -9,7 +9,7 @@ import pytest
 
 from service.config.scenario import load_scenario
 from service.scenario.runner import run_scenario
-from service.scenario.thesis.ch5 import replay_timc, summarize_timc
+from service.scenario.thesis.ch5 import TimcSeries, replay_timc, speed_events, summarize_timc
 
 ROOT = Path(__file__).resolve().parents[2]
 SCEN = ROOT / "configs" / "scenarios"
@@ -67,8 +67,14 @@ def test_smooth_scan_full(tmp_path: Path) -> None:
 def test_noisy_scan_full(tmp_path: Path) -> None:
     report, s = _run("ch5_scan_noisy.yaml", tmp_path)
     summ = summarize_timc(s, {})
+    events = speed_events(s, 0.08)
     print("full noisy:", summ)
+    print("noisy speed events:", [(e["waypoint"], round(e["t"], 3), round(e["speed"], 4),
+                                   round(e["max_turn_deg_near"]), round(1e3 * e["max_segment_m_near"], 1))
+                                  for e in events])
     assert report["ok"] and summ["waypoints_reached"] == summ["waypoints"] and not np.isnan(s.finished_t)
+    # the speed leaves s_tr only where the path turns abruptly or jumps over a hole
+    assert events and all(e["max_turn_deg_near"] > 30.0 or e["max_segment_m_near"] > 0.005 for e in events)
     assert summ["max_waypoint_distance_m"] < 0.012
     assert summ["kinetic_max_j"] < 0.15 and summ["speed_max"] < 0.1
 
@@ -120,3 +126,28 @@ def test_held_1s_vs_5s(tmp_path: Path) -> None:
     assert a["waypoints_reached"] == b["waypoints_reached"] == 400
     assert b["finished_t"] - a["finished_t"] == pytest.approx(4.0, abs=0.05)
     assert b["total_max_j"] == pytest.approx(a["total_max_j"], rel=0.02)
+
+
+def test_speed_events_locate_excursions() -> None:
+    """Synthetic series: a dip at a sharp turn and a spike at a long segment are found and merged."""
+    t = np.arange(0.0, 2.0, 1e-3)
+    n = len(t)
+    path = np.column_stack([np.arange(12) * 1e-3, np.zeros(12), np.zeros(12)])
+    path[6:, 1] = (np.arange(6) + 1) * 1e-3  # 45° turn at waypoint 5
+    path[9:, 0] += 0.008  # a hole: an 8 mm segment 8 -> 9
+    speed = np.full(n, 0.08)
+    speed[500:560] -= 0.02 * np.sin(np.linspace(0, np.pi, 60))  # dip, largest at t = 0.53 s
+    speed[1200:1230] += 0.01
+    index = np.where(t < 1.0, 5, 9).astype(float)
+    z = np.zeros(n)
+    s = TimcSeries(t=t, x=np.zeros((n, 3)), speed=speed, mode=np.full(n, 3.0), index=index,
+                   s_max=np.full(n, 0.08), v=z, r=z, e_kin=z, e_pot=z, tau_ext=z, axis_error=z,
+                   path=path, finished_t=float("nan"))
+    ev = speed_events(s, 0.08)
+    assert len(ev) == 2
+    assert ev[0]["t"] == pytest.approx(0.53, abs=2e-3) and ev[0]["waypoint"] == 5
+    assert ev[0]["speed"] == pytest.approx(0.06, abs=1e-4)
+    assert ev[0]["max_turn_deg_near"] == pytest.approx(45.0)
+    assert ev[1]["waypoint"] == 9 and ev[1]["max_segment_m_near"] > 0.008
+    s.tau_ext[:] = 10.0  # under a push nothing counts
+    assert speed_events(s, 0.08) == []

@@ -207,6 +207,41 @@ def speed_drops(s: TimcSeries, s_tr: float, frac: float = 0.6) -> list[dict[str,
     return out
 
 
+def speed_events(s: TimcSeries, s_tr: float, tol: float = 1.5e-3,
+                 gap: float = 0.05) -> list[dict[str, float]]:
+    """Where the free speed in trajectory mode leaves ``s_tr`` by more than ``tol`` [m/s].
+
+    One entry per excursion (samples closer than ``gap`` [s] are merged), at its largest
+    deviation, with the active waypoint, the path's largest turn and longest segment near it
+    (a dropped stretch of a noisy recording shows as a long segment).
+
+    Returns:
+        Dicts ``t`` [s], ``waypoint``, ``speed`` [m/s], ``max_turn_deg_near``,
+        ``max_segment_m_near``.
+    """
+    from geometry.phantom import turn_angles
+
+    turn = np.degrees(turn_angles(s.path))
+    seg = np.linalg.norm(np.diff(s.path, axis=0), axis=1) if len(s.path) > 1 else np.zeros(1)
+    free = (s.tau_ext < 3.0) & (s.mode == 3)
+    if not np.isnan(s.finished_t):
+        free &= s.t < s.finished_t
+    dev = np.abs(s.speed - s_tr)
+    idx = np.flatnonzero(free & (dev > tol))
+    out: list[dict[str, float]] = []
+    if idx.size == 0:
+        return out
+    step = max(float(np.median(np.diff(s.t))), 1e-9)
+    breaks = np.flatnonzero(np.diff(idx) > gap / step)
+    for group in np.split(idx, breaks + 1):
+        k = int(group[np.argmax(dev[group])])
+        w = int(s.index[k])
+        out.append({"t": float(s.t[k]), "waypoint": w, "speed": float(s.speed[k]),
+                    "max_turn_deg_near": float(turn[max(0, w - 3):w + 4].max()),
+                    "max_segment_m_near": float(seg[max(0, w - 2):w + 2].max())})
+    return out
+
+
 def _entry_series(study: StudyResult, entry: StudyEntry) -> tuple[TimcSeries, ScenarioConfig]:
     run = next(r for r in study.config.runs if r.label == entry.label)
     overrides = dict(run.overrides)
@@ -232,6 +267,9 @@ def _plot_run(s: TimcSeries, p: dict[str, float], title: str, path: Path,
         ax.plot_wireframe(c[0] + p["r_e"] * np.cos(u) * np.sin(v), c[1] + p["r_e"] * np.sin(u) * np.sin(v),
                           c[2] + p["r_e"] * np.cos(v), color="g", alpha=0.12, lw=0.4)
     ax.set_title("path, tool, transition zone (r_e)", fontsize=9)
+    ax.set_xlabel("x [m]", fontsize=7)
+    ax.set_ylabel("y [m]", fontsize=7)
+    ax.set_zlabel("z [m]", fontsize=7)
     ax.legend(fontsize=7)
     ax2 = fig.add_subplot(1, 3, 2)
     ax2.plot(s.t, s.speed, lw=0.8, label="‖ẋ‖")
@@ -253,6 +291,7 @@ def _plot_run(s: TimcSeries, p: dict[str, float], title: str, path: Path,
     ax4 = ax3.twinx()
     ax4.plot(s.t, s.tau_ext, lw=0.6, color="gray", alpha=0.6)
     ax4.set_ylabel("‖τ_ext‖ [Nm]", color="gray")
+    ax4.set_ylim(0.0, max(1.0, 1.1 * float(np.max(s.tau_ext))))
     for a, b in s.interaction_windows():
         for axx in (ax2, ax3):
             axx.axvspan(a, b, color="g", alpha=0.15)
@@ -278,7 +317,8 @@ def table_5_3(study: StudyResult, out_dir: Path) -> list[Path]:
     for entry in study.entries:
         s, scenario = _entry_series(study, entry)
         p = _timc_params(scenario)
-        summary[entry.label] = {**summarize_timc(s, p), "speed_drops": speed_drops(s, p["s_tr"])}
+        summary[entry.label] = {**summarize_timc(s, p), "speed_drops": speed_drops(s, p["s_tr"]),
+                                "speed_events": speed_events(s, p["s_tr"])}
         paths.append(_plot_run(s, p, f"{entry.label}: TIMC scan", out_dir / f"table_5_3_{entry.label}.png"))
     paths.append(_write_summary(out_dir, "table_5_3", summary))
     return paths
