@@ -286,6 +286,9 @@ def _plot_run(s: TimcSeries, p: dict[str, float], title: str, path: Path,
     ax3.plot(s.t, s.e_total, lw=1.0, label="E_T")
     if baseline is not None:
         ax3.plot(baseline.t, baseline.e_total, lw=0.8, ls="--", color="r", label="E_T fixed K, time-indexed")
+        # the baseline reaches tens of J: a symmetric log scale keeps the TIMC energies readable
+        ax3.set_yscale("symlog", linthresh=0.1)
+        ax3.set_ylim(bottom=0.0)
     ax3.set_xlabel("t [s]")
     ax3.set_ylabel("energy [J]")
     ax4 = ax3.twinx()
