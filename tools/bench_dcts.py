@@ -15,6 +15,9 @@ stand-ins (the output says which).
 The machine may be shared: every run also times the model update inside the same cycles
 (``model p50``) and reports each solver's p50 and p99 as a ratio to it (``p50 / model``), which
 moves much less with the load than the absolute times; the output starts with the load average.
+``cpu p50 / cpu p99`` are the same cycles in the thread's CPU time (``time.thread_time``), which
+leaves out the time the process waits for a CPU: on a loaded machine the wall-clock p99 is the
+scheduler's time slice (milliseconds), the CPU-time p99 what the computation itself needs.
 ``--rounds 2`` runs the whole table twice, interleaved, to show the spread. ``--gc-freeze``
 moves the objects that exist after set-up out of the collector's reach (``gc.freeze``), as a
 real-time process would after start-up; without it, collections land in some cycles. Usage::
@@ -205,12 +208,14 @@ def run(
     warm = 300
     times = np.zeros(cycles)
     model_us = np.zeros(cycles)
+    cpu_us = np.zeros(cycles)
     qp_us = np.zeros(cycles)
     iters = np.zeros(cycles)
     scaled = active = failures = relaxed = 0
     tau_max_seen = 0.0
     for k in range(warm + cycles):
         t = k * DT
+        cpu0 = time.thread_time()
         start = time.perf_counter()
         snap = model.update(q, dq, t)
         mid = time.perf_counter()
@@ -223,6 +228,7 @@ def run(
             q = q + DT * dq
             continue
         stop = time.perf_counter()
+        cpu1 = time.thread_time()
         ddq = res.ddq
         dq = dq + DT * ddq
         q = q + DT * dq
@@ -230,6 +236,7 @@ def run(
             i = k - warm
             times[i] = (stop - start) * 1e6
             model_us[i] = (mid - start) * 1e6
+            cpu_us[i] = (cpu1 - cpu0) * 1e6
             qp_us[i] = getattr(solver, "qp_us", np.nan)
             iters[i] = res.diag.iterations
             scaled += int((res.diag.scaling < 1.0 - 1e-6).any())
@@ -242,6 +249,8 @@ def run(
         "p50": float(np.percentile(times, 50)),
         "p99": float(np.percentile(times, 99)),
         "model_p50": model_p50,
+        "cpu_p50": float(np.percentile(cpu_us, 50)),
+        "cpu_p99": float(np.percentile(cpu_us, 99)),
         "p50_ratio": float(np.percentile(times, 50)) / model_p50,
         "p99_ratio": float(np.percentile(times, 99)) / model_p50,
         "max": float(times.max()),
@@ -279,11 +288,12 @@ def main() -> None:
           f"cpu pinned: {args.cpu}; gc frozen: {args.gc_freeze}")
     print()
     print(
-        "| solver | p50 [µs] | p99 [µs] | max [µs] | model p50 [µs] | p50 / model | p99 / model "
+        "| solver | p50 [µs] | p99 [µs] | max [µs] | cpu p50 [µs] | cpu p99 [µs] | model p50 [µs] "
+        "| p50 / model | p99 / model "
         "| QP p50 [µs] | QP iterations (mean) | cycles with active rows | cycles with s < 1 "
         "| DCTS relaxed cycles | max abs τ [Nm] | failed cycles |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     wanted = [s for s in args.solvers.split(",") if s]
     if args.gc_freeze:
         gc.collect()
@@ -295,7 +305,8 @@ def main() -> None:
             r = run(name, factory, model, tasks, args.cycles)
             cells = [
                 r["solver"], f"{r['p50']:.0f}", f"{r['p99']:.0f}", f"{r['max']:.0f}",
-                f"{r['model_p50']:.1f}", f"{r['p50_ratio']:.1f}", f"{r['p99_ratio']:.1f}",
+                f"{r['cpu_p50']:.0f}", f"{r['cpu_p99']:.0f}", f"{r['model_p50']:.1f}",
+                f"{r['p50_ratio']:.1f}", f"{r['p99_ratio']:.1f}",
                 f"{r['qp_p50']:.0f}", f"{r['iters']:.1f}", f"{100 * r['active']:.0f} %",
                 f"{100 * r['scaled']:.0f} %", f"{100 * r['relaxed']:.0f} %", f"{r['tau']:.1f}",
                 str(r["failures"]),
