@@ -1,0 +1,329 @@
+"""Model-error study: worst limit violations when the simulated robot is not the controller's model.
+
+The studies ``configs/studies/model_error_{ch3,ch4,ch6}.yaml`` rerun scenarios of the framework
+core (ch. 3-4) and of DCTS (ch. 6) with the simulated LBR differing from the URDF the controller
+uses: link masses and inertias ±10 %, an unknown 2 kg payload on the flange, joint friction, sensor
+noise, and all of these together. Run labels are ``<scenario>.<case>``.
+
+`model_error_table` (study figure function) takes every run's ground-truth ``limits`` section
+(`service.scenario.evaluation.summarize`) and writes ``<study>.{json,md}`` and ``<study>.png``: per run
+the worst excess of
+
+- joint positions beyond the configured joint limits and the hardware limits, as a fraction of the
+  joint's range [%];
+- joint velocities beyond their limits, as a fraction of the limit [%];
+- Cartesian walls: crossing [mm], and as a fraction of the arm's reach `REACH` [%];
+- rotational limits (cone, plane): excess [deg];
+- Cartesian and rotational velocities beyond their limits, as a fraction of the limit [%];
+
+beside the thesis's real-robot figures `THESIS` (sec. 4.7: "never exceeded by more than 1 % in
+position, 2 deg in orientation and 2 % in velocity during pHRI").
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from service.config.scenario import ScenarioConfig
+from service.constraints.cartesian_wall import CartesianWallConfig
+from service.constraints.joint_limits import JointLimitsConfig
+from service.constraints.rotational_cone import RotationalConeConfig
+from service.constraints.rotational_plane import RotationalPlaneConfig
+from service.errors import PhriError
+from service.scenario.study import StudyResult
+
+THESIS = {"position_pct": 1.0, "orientation_deg": 2.0, "velocity_pct": 2.0}
+"""The thesis's real-robot figures (sec. 4.7): position [% of range], orientation [deg], velocity [%]."""
+
+REACH = 0.82
+"""Reach of the LBR iiwa 14 R820 [m]: a Cartesian wall crossing as a percentage is relative to it."""
+
+CASES = {
+    "nominal": "the simulated robot is the controller's model",
+    "mass_p10": "link masses and inertias +10 %",
+    "mass_m10": "link masses and inertias -10 %",
+    "payload_2kg": "unknown 2 kg payload on the flange",
+    "friction": "dry joint friction 0.4-2 Nm, damping 0.1 Nm s/rad",
+    "noise": "encoder noise 5 µrad, torque noise 0.2 Nm",
+    "combined": "+10 %, payload, friction and noise together",
+}
+"""Case name -> what differs from the controller's model (the label's part after the dot)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Violations:
+    """Worst limit violations of one run (ground truth; 0 where a limit was never exceeded).
+
+    Attributes:
+        scenario: Scenario part of the run label.
+        case: Model-error case (the label's part after the dot).
+        joint_position_pct: Joint position excess [% of the joint's range] (configured and hardware
+            limits).
+        joint_velocity_pct: Joint velocity excess [% of the limit].
+        wall_mm: Largest Cartesian wall crossing [mm] (NaN: the scenario has no wall).
+        wall_pct: The same as a percentage of `REACH` (NaN: no wall).
+        rotation_deg: Largest rotational-limit excess [deg] (NaN: no rotational limit).
+        cartesian_velocity_pct: Velocity excess of wall and rotational rows [% of the limit]
+            (NaN: none of them).
+        stops: Constraint-conflict stops of the solver.
+        solver_failures: Cycles the solver failed.
+        ok: The run completed (the session stayed active).
+    """
+
+    scenario: str
+    case: str
+    joint_position_pct: float
+    joint_velocity_pct: float
+    wall_mm: float
+    wall_pct: float
+    rotation_deg: float
+    cartesian_velocity_pct: float
+    stops: int
+    solver_failures: int
+    ok: bool
+
+    @property
+    def position_pct(self) -> float:
+        """Worst position excess [%]: joints (of their range) and walls (of the reach)."""
+        return _nanmax([self.joint_position_pct, self.wall_pct])
+
+    @property
+    def velocity_pct(self) -> float:
+        """Worst velocity excess [% of the limit] over joints and Cartesian/rotational rows."""
+        return _nanmax([self.joint_velocity_pct, self.cartesian_velocity_pct])
+
+    def meets(self) -> dict[str, bool]:
+        """Whether each of `THESIS`'s figures holds (a limit kind the scenario lacks holds)."""
+        rot = 0.0 if math.isnan(self.rotation_deg) else self.rotation_deg
+        return {
+            "position": self.position_pct <= THESIS["position_pct"],
+            "orientation": rot <= THESIS["orientation_deg"],
+            "velocity": self.velocity_pct <= THESIS["velocity_pct"],
+        }
+
+
+def _nanmax(values: Iterable[float]) -> float:
+    finite = [v for v in values if not math.isnan(v)]
+    return max(finite) if finite else math.nan
+
+
+def split_label(label: str) -> tuple[str, str]:
+    """``"<scenario>.<case>"`` -> ``(scenario, case)``.
+
+    Raises:
+        PhriError: The label has no ``.`` or an unknown case.
+    """
+    scenario, dot, case = label.rpartition(".")
+    if not dot or case not in CASES:
+        raise PhriError(f"run label {label!r}: expected '<scenario>.<case>' with a case of {sorted(CASES)}")
+    return scenario, case
+
+
+def violations(label: str, cfg: ScenarioConfig, report: dict[str, Any]) -> Violations:
+    """The worst violations of one run from its report's ``limits`` section.
+
+    Args:
+        label: Run label ``<scenario>.<case>``.
+        cfg: The scenario as run (its constraints say which limit each section is).
+        report: The run's report (``report.json``).
+    """
+    scenario, case = split_label(label)
+    limits = report["limits"]
+    hw = limits["hardware"]
+    joint_pos = [hw["position_max_violation_rel"]]
+    joint_vel = [hw["velocity_max_violation_rel"]]
+    walls: list[float] = []
+    rots: list[float] = []
+    cart_vel: list[float] = []
+    for c in cfg.controller.constraints:
+        m = limits[c.name]
+        if isinstance(c, JointLimitsConfig):
+            joint_pos.append(m["position_max_violation_rel"])
+            joint_vel.append(m["velocity_max_violation_rel"])
+        elif isinstance(c, CartesianWallConfig):
+            walls.append(m["position_max_violation"])
+            cart_vel.append(m["velocity_max_violation_rel"])
+        elif isinstance(c, RotationalConeConfig | RotationalPlaneConfig):
+            rots.append(m["position_max_violation"])
+            cart_vel.append(m["velocity_max_violation_rel"])
+    wall = max(walls) if walls else math.nan
+    events = report.get("events", [])
+    return Violations(
+        scenario=scenario,
+        case=case,
+        joint_position_pct=100.0 * max(joint_pos),
+        joint_velocity_pct=100.0 * max(joint_vel),
+        wall_mm=1e3 * wall,
+        wall_pct=100.0 * wall / REACH,
+        rotation_deg=math.degrees(max(rots)) if rots else math.nan,
+        cartesian_velocity_pct=100.0 * max(cart_vel) if cart_vel else math.nan,
+        stops=sum(1 for e in events if "stop:" in str(e.get("detail", ""))),
+        solver_failures=int(report["controller"]["solver_failures"]),
+        ok=bool(report["ok"]),
+    )
+
+
+def study_violations(study: StudyResult) -> list[Violations]:
+    """`violations` of every run of a model-error study (in study order)."""
+    from service.config.scenario import load_scenario
+
+    out = []
+    for entry in study.entries:
+        run = next(r for r in study.config.runs if r.label == entry.label)
+        overrides = dict(run.overrides)
+        if run.seeds is not None:
+            overrides["seed"] = entry.seed
+        cfg, _robot = load_scenario(run.scenario, overrides)
+        out.append(violations(entry.label, cfg, entry.report))
+    return out
+
+
+def worst_by_case(rows: Sequence[Violations]) -> dict[str, dict[str, float]]:
+    """Per case the worst position [%], orientation [deg] and velocity [%] over every scenario."""
+    out: dict[str, dict[str, float]] = {}
+    for case in CASES:
+        group = [r for r in rows if r.case == case]
+        if not group:
+            continue
+        out[case] = {
+            "position_pct": _nanmax(r.position_pct for r in group),
+            "orientation_deg": _nanmax(r.rotation_deg for r in group),
+            "velocity_pct": _nanmax(r.velocity_pct for r in group),
+            "runs": float(len(group)),
+            "runs_not_ok": float(sum(not r.ok for r in group)),
+        }
+    return out
+
+
+def _f(v: float, digits: int = 3) -> str:
+    return "-" if math.isnan(v) else f"{v:.{digits}f}"
+
+
+def markdown(name: str, rows: Sequence[Violations]) -> str:
+    """The markdown tables: every run, then the worst per case beside the thesis's figures."""
+    md = [f"# {name}: worst limit violations with model error (ground truth)\n",
+          "| scenario | case | joint pos [% range] | joint vel [%] | wall [mm] | wall [% reach] "
+          "| rotation [deg] | Cart./rot. vel [%] | stops | ok | thesis met (pos/ori/vel) |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        m = r.meets()
+        met = "/".join("yes" if m[k] else "NO" for k in ("position", "orientation", "velocity"))
+        md.append(f"| {r.scenario} | {r.case} | {_f(r.joint_position_pct)} | {_f(r.joint_velocity_pct)} "
+                  f"| {_f(r.wall_mm)} | {_f(r.wall_pct)} | {_f(r.rotation_deg)} "
+                  f"| {_f(r.cartesian_velocity_pct)} | {r.stops} | {'yes' if r.ok else 'NO'} | {met} |")
+    md += ["", "Worst over the scenarios per case, beside the thesis's real-robot figures "
+           f"(position <= {THESIS['position_pct']:g} %, orientation <= {THESIS['orientation_deg']:g} deg, "
+           f"velocity <= {THESIS['velocity_pct']:g} %):", "",
+           "| case | what differs | position [%] | orientation [deg] | velocity [%] |",
+           "|---|---|---|---|---|"]
+    for case, w in worst_by_case(rows).items():
+        md.append(f"| {case} | {CASES[case]} | {_f(w['position_pct'])} | {_f(w['orientation_deg'])} "
+                  f"| {_f(w['velocity_pct'])} |")
+    md.append(f"| thesis (real LBR) | | {THESIS['position_pct']:g} | {THESIS['orientation_deg']:g} "
+              f"| {THESIS['velocity_pct']:g} |")
+    return "\n".join(md) + "\n"
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def table_data(name: str, rows: Sequence[Violations]) -> dict[str, Any]:
+    """The JSON form of the table (NaN -> null)."""
+    data: dict[str, Any] = _jsonable({
+        "study": name,
+        "thesis": THESIS,
+        "reach_m": REACH,
+        "runs": [{**asdict(r), "position_pct": r.position_pct, "velocity_pct": r.velocity_pct,
+                  "meets_thesis": r.meets()} for r in rows],
+        "worst_by_case": worst_by_case(rows),
+    })
+    return data
+
+
+def _figure(name: str, rows: Sequence[Violations], path: Path) -> Path:
+    worst = worst_by_case(rows)
+    cases = list(worst)
+    keys = [("position_pct", "position excess [%]"), ("orientation_deg", "orientation excess [deg]"),
+            ("velocity_pct", "velocity excess [%]")]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    x = np.arange(len(cases))
+    for ax, (key, title) in zip(axes, keys, strict=True):
+        vals = [0.0 if math.isnan(worst[c][key]) else worst[c][key] for c in cases]
+        ax.bar(x, vals, color="tab:blue")
+        ax.axhline(THESIS[key], color="tab:red", ls="--", label="thesis, real LBR")
+        ax.set_xticks(x, cases, rotation=35, ha="right")
+        ax.set_title(title)
+        ax.legend(loc="upper left", fontsize=8)
+    fig.suptitle(f"{name}: worst violation over the scenarios per model-error case")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_table(name: str, rows: Sequence[Violations], out_dir: Path) -> list[Path]:
+    """Write ``<name>.json``, ``<name>.md`` and ``<name>.png`` into ``out_dir``; returns the paths."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    js = out_dir / f"{name}.json"
+    js.write_text(json.dumps(table_data(name, rows), indent=2))
+    md = out_dir / f"{name}.md"
+    md.write_text(markdown(name, rows))
+    return [js, md, _figure(name, rows, out_dir / f"{name}.png")]
+
+
+def model_error_table(study: StudyResult, out_dir: Path) -> list[Path]:
+    """Study figure function: the worst-violation table of a model-error study."""
+    rows = study_violations(study)
+    if not rows:
+        raise PhriError(f"study {study.config.name!r}: no runs")
+    return write_table(study.config.name, rows, Path(out_dir))
+
+
+def load_rows(path: Path) -> list[Violations]:
+    """The rows of a ``<study>.json`` written by `write_table` (null -> NaN)."""
+    data = json.loads(Path(path).read_text())
+    fields = Violations.__dataclass_fields__
+    rows = []
+    for r in data["runs"]:
+        kw: dict[str, Any] = {k: (math.nan if r[k] is None else r[k]) for k in fields}
+        rows.append(Violations(**kw))
+    return rows
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m service.scenario.thesis.model_error OUT NAME STUDY.json...``: one combined table."""
+    import sys
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    if len(args) < 3:
+        print("usage: python -m service.scenario.thesis.model_error OUT_DIR NAME STUDY.json...",
+              file=sys.stderr)
+        return 2
+    out, name, files = Path(args[0]), args[1], [Path(a) for a in args[2:]]
+    rows = [r for f in files for r in load_rows(f)]
+    for p in write_table(name, rows, out):
+        print(p)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
