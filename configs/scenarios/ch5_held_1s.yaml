@@ -30,14 +30,14 @@ controller:
       stiffness: 400.0
       damping: 40.0
       orientation: {axes: tool_axis, stiffness: 400.0, damping: 40.0, max_speed: 1.0, smoothing: 0.02}
-    # Null space: the thesis's joint damper (eq. 3.20, tau = N M (-D2 dq)) with the joint
-    # inertia on its diagonal: damping_j = 20/s * M_jj(q0) / (1 kg m^2). The projector solvers
-    # realise a last J = I task in the Euclidean metric, so these weights make the null-space
-    # velocity settle on the inertia-weighted least-norm one (close to the minimum kinetic
-    # energy) instead of spinning the heavy joints 1 and 3 with the tool axis (0.22 J).
-    - kind: joint_damping
-      name: damping
-      damping: [41.0, 46.0, 11.0, 11.0, 0.24, 0.18, 0.02]
+    # A joint posture, not the inertia-weighted damper of the scans: the hand holds the flange
+    # while the task turns the tool about it; without a restoring posture the wrist drifts to
+    # the joint-5 hardware limit during a 5 s hold (session ends).
+    - kind: joint_posture
+      name: posture
+      impedance: iwis
+      stiffness: [60, 60, 40, 40, 20, 10, 5]
+      damping_ratio: 0.9
   constraints:
     - kind: joint_limits
       name: joint_limits
