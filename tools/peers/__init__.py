@@ -1,0 +1,1 @@
+"""Floors and peers of tools/bench_suite.py."""
