@@ -9,17 +9,29 @@ clean stop and keeps everything up to the last flush after a hard kill.
 
 3D cell (``world/<robot>/...``, each robot in its base frame placed by the cell's collision
 scene): link capsules, skeleton and TCP trail, the cones of rotational limits at their frame
-with the frame's axis (``SCENE_HZ``); static: Cartesian walls, analytic obstacles (spheres,
-boxes; moved at ``SCENE_HZ`` when they have a velocity), the collision scene's static obstacles
-(``world/obstacles``), TIMC waypoint paths; critical points as arrows from the robot point to the
-obstacle point (``SCENE_HZ``, as published by the geometry process). The other robot of a
-two-robot cell is drawn by its own capsules.
+with the frame's axis, rotational plane limits at their frame (the plane, the limited axis, the
+two boundary cones ``θ_s = min``, ``θ_s = max``), the robot bodies of analytic obstacle
+constraints at their frames (``SCENE_HZ``); static: Cartesian walls, analytic obstacles
+(spheres, boxes; moved at ``SCENE_HZ`` when they have a velocity), the collision scene's static
+obstacles (``world/obstacles``), TIMC waypoint paths and radii, the waypoints of Cartesian
+tasks' ``waypoints``/``polygon`` references (relative ones placed at the first commanding
+diagnostics); from the diagnostics (``SCENE_HZ``): each TIMC task's active waypoint coloured and
+labelled by its mode, each Cartesian position task's current reference point and its trail;
+critical points as arrows from the robot point to the obstacle point (``SCENE_HZ``, as
+published by the geometry process). The other robot of a two-robot cell is drawn by its own
+capsules.
 
-Time series (``<robot>/...``): joint positions against their limits, velocity estimate, overlay,
-measured and external torques, task scaling factors and errors, active constraint rows (total
-and per constraint), kinetic and acceleration energy (``½ τᵀ M(q)⁻¹ τ`` of the overlay torque,
-the quantity of eq. 6.3, computed here from the diagnostics), loop timing, FRI session and
-quality, smallest critical distance.
+Time series (``<robot>/...``): joint positions against their limits, velocity estimate, overlay
+torque against the hardware limits ``±τ_max`` (the controller's clamp), the total torque
+``τ = overlay + g(q)`` against the solver's torque rows (QP solvers with ``torque_max``),
+measured and external torques, task scaling factors (DCTS ``sᵢ``; 1 for solvers without
+scaling) and errors, active waypoint per waypoint task (``waypoints/<task>``) and TIMC mode
+(``timc_mode/<task>``: 0 done, 1 interaction, 2 transition, 3 trajectory), active constraint
+rows (total and per constraint), kinetic energy ``½ q̇ᵀ M q̇`` (the controller's, from its
+velocity estimate), null-space kinetic energy of the first task ``½ q̇_Nᵀ M q̇_N`` with
+``q̇_N = q̇ - M⁻¹Jᵀ Λ J q̇`` and acceleration energy ``½ τᵀ M(q)⁻¹ τ`` of the overlay torque
+(the quantities of ch. 6, eq. 6.3; both computed here from the diagnostics' ``q``, ``q̇``,
+``τ``), loop timing, FRI session and quality, smallest critical distance.
 
 Outputs: ``rrd`` (a file; the default when no display exists), ``spawn`` (starts a viewer bound
 to 127.0.0.1 and streams to it), ``connect`` (streams to a running viewer's URL).
@@ -59,16 +71,21 @@ from service.monitor.scene import (
     RobotScene,
     Shape,
     base_pose,
+    bodies_of,
     cone_lines,
     cones_of,
     paths_of,
+    planes_of,
     plate_pose,
+    reference_paths_of,
     scene_shapes,
     shapes_of,
     walls_of,
 )
-from service.nodes.diag import decode_diag
+from service.nodes.diag import DiagFlags, DiagMessage, decode_diag
 from service.nodes.process import StopFlag
+from service.tasks.factory import build_task
+from service.tasks.timc import TimcMode, TimcTaskConfig
 
 log = logging.getLogger(__name__)
 
@@ -78,15 +95,46 @@ SCENE_HZ = 20.0
 STATE_SERIES = ("joints/q", "joints/tau_ext", "joints/tau_measured", "fri/quality", "fri/session_state",
                 "fri/tracking")
 """Series (under ``<robot>/``) logged from the monitoring messages."""
-DIAG_SERIES = ("joints/dq", "joints/tau", "solver/scaling", "solver/active_rows", "solver/iterations",
-               "tasks/error", "energy/kinetic", "energy/acceleration", "timing/compute_us",
-               "timing/compute_us_max", "timing/reply_us", "timing/reply_us_max", "control/commanding")
+DIAG_SERIES = ("joints/dq", "joints/tau", "joints/tau_total", "solver/scaling", "solver/active_rows",
+               "solver/iterations", "tasks/error", "energy/kinetic", "energy/nullspace_kinetic",
+               "energy/acceleration", "timing/compute_us", "timing/compute_us_max", "timing/reply_us",
+               "timing/reply_us_max", "control/commanding")
 """Series (under ``<robot>/``) logged from the controller diagnostics (plus
-``constraints/active/<name>`` per constraint)."""
+``constraints/active/<name>`` per constraint, ``waypoints/<task>`` per waypoint task and
+``timc_mode/<task>`` per TIMC task)."""
+LIMIT_SERIES = ("joints/q_min", "joints/q_max", "joints/tau_max", "joints/tau_min", "joints/tau_total_max",
+                "joints/tau_total_min")
+"""Limit lines (under ``<robot>/``, one entity per joint ``/<i>``) drawn over the span of the data."""
+MODE_COLORS = {0: [150, 150, 150], 1: [230, 60, 40], 2: [250, 190, 30], 3: [40, 190, 80]}
+"""Colour of a TIMC active waypoint per mode (done, interaction, transition, trajectory)."""
+REFERENCE_TRAIL = 400
+"""Points kept in a reference's trail."""
 CP_SERIES = ("geometry/distance_min", "geometry/valid_rows")
 """Series (under ``<robot>/``) logged from the critical points."""
 CONE_LENGTH = 0.15
 """Slant length of a drawn cone [m]."""
+
+
+SPAWN_TIMEOUT = 20.0
+"""Time a spawned viewer gets to listen [s]."""
+
+
+def _wait_listening(port: int, proc: subprocess.Popen[bytes], *, timeout: float) -> None:
+    """Wait until ``127.0.0.1:port`` accepts connections.
+
+    Raises:
+        PhriError: ``proc`` exited, or nothing listened within ``timeout`` [s].
+    """
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if proc.poll() is not None:
+            raise PhriError(f"monitor: the viewer exited with {proc.returncode} before listening on {port}")
+        with socket.socket() as s:
+            s.settimeout(0.2)
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise PhriError(f"monitor: the viewer did not listen on 127.0.0.1:{port} within {timeout:.0f} s")
 
 
 def has_display() -> bool:
@@ -127,6 +175,22 @@ class RobotStreams:
         self._data = self.model.model.createData()
         self.q_min = np.array(setup.robot.limits.position_min)
         self.q_max = np.array(setup.robot.limits.position_max)
+        self.tau_max = np.array(setup.robot.limits.torque_max, dtype=float)
+        solver = setup.scenario.controller.solver
+        bounds = getattr(solver, "torque_bounds", None)
+        lo, hi = bounds(self.model.nv) if bounds is not None else (None, None)
+        self.tau_total_bounds: tuple[np.ndarray, np.ndarray] | None = (
+            (lo, hi) if lo is not None and hi is not None and np.isfinite(np.r_[lo, hi]).any() else None)
+        """The solver's torque rows ``(τ_min, τ_max)`` [Nm] (None: the solver has none)."""
+        self.limits: dict[str, np.ndarray] = {"joints/q_min": self.q_min, "joints/q_max": self.q_max,
+                                              "joints/tau_max": self.tau_max, "joints/tau_min": -self.tau_max}
+        if self.tau_total_bounds is not None:
+            self.limits["joints/tau_total_min"] = self.tau_total_bounds[0]
+            self.limits["joints/tau_total_max"] = self.tau_total_bounds[1]
+        self.limit_of = {"joints/q": ("joints/q_min", "joints/q_max"),
+                         "joints/tau": ("joints/tau_min", "joints/tau_max"),
+                         "joints/tau_total": ("joints/tau_total_min", "joints/tau_total_max")}
+        """Series -> its limit lines (drawn over the span of each batch of the series)."""
         self.cols: dict[str, _Columns] = {}
         self.trail: list[np.ndarray] = []
         ctrl = setup.scenario.controller
@@ -138,8 +202,21 @@ class RobotStreams:
             self.constraint_rows.append((con.name, start, con.dim))
             start += con.dim
         self.cones = cones_of(list(ctrl.constraints))
+        self.planes = planes_of(list(ctrl.constraints))
+        self.bodies = bodies_of(list(ctrl.constraints))
         self.shapes = shapes_of(list(ctrl.constraints))
         self.paths = paths_of(list(ctrl.tasks))
+        self.reference_paths = reference_paths_of(list(ctrl.tasks))
+        self.placed_paths: set[str] = set()
+        self.timc_tasks = [i for i, t in enumerate(ctrl.tasks) if isinstance(t, TimcTaskConfig)]
+        self.position_tasks = [i for i, t in enumerate(ctrl.tasks)
+                               if getattr(t, "kind", None) == "cartesian_position"]
+        self.reference_trails: dict[int, list[np.ndarray]] = {i: [] for i in self.position_tasks}
+        self.next_diag_scene = -np.inf
+        # the first task's Jacobian for the null-space kinetic energy, on a private model
+        self.energy_model = RobotModel(setup.robot)
+        self.first_task = build_task(ctrl.tasks[0], self.energy_model) if ctrl.tasks else None
+        self._first_reset = False
         self.base_position, self.base_quaternion = base_pose(scene, self.name)
         self.states = 0
         self.diags = 0
@@ -149,6 +226,25 @@ class RobotStreams:
         self.t0: float | None = None
         self.next_cp_scene = -np.inf
         self.next_cp_row = -np.inf
+
+    def energies(self, q: np.ndarray, dq: np.ndarray, t: float) -> tuple[float, np.ndarray]:
+        """Null-space kinetic energy [J] of the first task and gravity ``g(q)`` [Nm] at ``(q, q̇)``.
+
+        ``q̇_N = q̇ - M⁻¹Jᵀ Λ J q̇`` with ``Λ = (J M⁻¹ Jᵀ)⁺`` of the first task's ``J`` (the
+        component of ``q̇`` that does not move task 1, dynamically consistent); ``½ q̇_Nᵀ M q̇_N``.
+        """
+        snap = self.energy_model.update(q, dq, t)
+        task = self.first_task
+        if task is None:
+            return snap.kinetic_energy(), snap.g.copy()
+        if not self._first_reset:
+            task.reset(snap, t)
+            self._first_reset = True
+        J = task.compute(snap, t).J
+        Jm = snap.M_inv @ J.T
+        lam = np.linalg.pinv(J @ Jm, rcond=1e-8)
+        dq_null = dq - Jm @ (lam @ (J @ dq))
+        return 0.5 * float(dq_null @ snap.M @ dq_null), snap.g.copy()
 
     def acceleration_energy(self, q: np.ndarray, tau: np.ndarray) -> float:
         """Acceleration energy ``½ τᵀ M(q)⁻¹ τ`` [J/s²] of an overlay torque ``τ`` [Nm] at ``q`` [rad]."""
@@ -212,16 +308,29 @@ class MonitorNode:
                     rrb.TimeSeriesView(origin=f"{name}/joints/dq", name=f"{name}: q̇ estimate [rad/s]"),
                 ),
                 rrb.Horizontal(
-                    rrb.TimeSeriesView(origin=f"{name}/joints/tau", name=f"{name}: overlay τ [Nm]"),
+                    rrb.TimeSeriesView(origin=f"{name}/joints/tau",
+                                       name=f"{name}: overlay τ against ±τ_max [Nm]",
+                                       contents=[f"{name}/joints/tau/**", f"{name}/joints/tau_max/**",
+                                                 f"{name}/joints/tau_min/**"]),
+                    rrb.TimeSeriesView(origin=f"{name}/joints/tau_total",
+                                       name=f"{name}: τ = overlay + g against the solver's limits [Nm]",
+                                       contents=[f"{name}/joints/tau_total/**",
+                                                 f"{name}/joints/tau_total_max/**",
+                                                 f"{name}/joints/tau_total_min/**"]),
                     rrb.TimeSeriesView(origin=f"{name}/joints/tau_ext", name=f"{name}: τ_ext estimate [Nm]"),
                 ),
                 rrb.Horizontal(
                     rrb.TimeSeriesView(origin=f"{name}/solver/scaling", name=f"{name}: task scaling factors"),
                     rrb.TimeSeriesView(origin=f"{name}/constraints", name=f"{name}: active constraint rows"),
                     rrb.TimeSeriesView(origin=f"{name}/tasks", name=f"{name}: task errors"),
+                    rrb.TimeSeriesView(origin=f"{name}/waypoints", name=f"{name}: active waypoint"),
+                    rrb.TimeSeriesView(origin=f"{name}/timc_mode",
+                                       name=f"{name}: TIMC mode (1 interaction, 2 transition, 3 trajectory)"),
                 ),
                 rrb.Horizontal(
-                    rrb.TimeSeriesView(origin=f"{name}/energy/kinetic", name=f"{name}: kinetic energy [J]"),
+                    rrb.TimeSeriesView(origin=f"{name}/energy", name=f"{name}: kinetic energy [J]",
+                                       contents=[f"{name}/energy/kinetic/**",
+                                                 f"{name}/energy/nullspace_kinetic/**"]),
                     rrb.TimeSeriesView(origin=f"{name}/energy/acceleration",
                                        name=f"{name}: acceleration energy [J/s²]"),
                     rrb.TimeSeriesView(origin=f"{name}/geometry", name=f"{name}: critical distance [m]"),
@@ -249,7 +358,7 @@ class MonitorNode:
                 s.bind(("127.0.0.1", 0))
                 port = s.getsockname()[1]
             self._viewer = subprocess.Popen([exe, "--bind", "127.0.0.1", "--port", str(port)])
-            time.sleep(1.0)
+            _wait_listening(port, self._viewer, timeout=SPAWN_TIMEOUT)
             self.url = f"rerun+http://127.0.0.1:{port}/proxy"
             self.stream.connect_grpc(self.url, default_blueprint=bp)
             log.info("monitor streaming to a viewer at %s", self.url)
@@ -280,6 +389,9 @@ class MonitorNode:
                 if not np.any(shape.velocity):
                     s.log(f"{base}/obstacles/{shape.name}", _shape_archetype(shape, shape.center),
                           static=True)
+            for ref in rs.reference_paths:
+                if not ref.relative:
+                    self.log_reference_path(rs, ref.name, ref.points)
             for path in rs.paths:
                 s.log(f"{base}/timc/{path.name}/path", rr.LineStrips3D([path.points], radii=0.001,
                                                                        colors=[[80, 160, 255]]), static=True)
@@ -291,17 +403,37 @@ class MonitorNode:
                           rr.Ellipsoids3D(centers=ends, half_sizes=np.full((2, 3), r),
                                           colors=[[80, 160, 255, 40]],
                                           labels=[f"{label} first", f"{label} last"]), static=True)
-            for i in range(len(rs.q_min)):
-                s.log(f"{name}/joints/q_min/{i}", rr.SeriesLines(names=f"q{i} min", widths=0.5), static=True)
-                s.log(f"{name}/joints/q_max/{i}", rr.SeriesLines(names=f"q{i} max", widths=0.5), static=True)
+            labels = {"joints/q_min": "q{} min", "joints/q_max": "q{} max", "joints/tau_max": "τ{} max",
+                      "joints/tau_min": "τ{} min", "joints/tau_total_max": "τ{} solver max",
+                      "joints/tau_total_min": "τ{} solver min"}
+            for entity in rs.limits:
+                for i in range(len(rs.q_min)):
+                    s.log(f"{name}/{entity}/{i}", rr.SeriesLines(names=labels[entity].format(i), widths=0.5),
+                          static=True)
             n = len(rs.q_min)
             for entity, prefix in (("joints/q", "q"), ("joints/dq", "q̇"), ("joints/tau", "τ"),
-                                   ("joints/tau_ext", "τ_ext"), ("joints/tau_measured", "τ_meas")):
+                                   ("joints/tau_total", "τ_total"), ("joints/tau_ext", "τ_ext"),
+                                   ("joints/tau_measured", "τ_meas")):
                 s.log(f"{name}/{entity}", rr.SeriesLines(names=[f"{prefix}{i}" for i in range(n)]),
                       static=True)
             if rs.task_names:
                 s.log(f"{name}/tasks/error", rr.SeriesLines(names=rs.task_names), static=True)
                 s.log(f"{name}/solver/scaling", rr.SeriesLines(names=rs.task_names), static=True)
+            s.log(f"{name}/energy/nullspace_kinetic",
+                  rr.SeriesLines(names=f"null space of {rs.task_names[0] if rs.task_names else '-'}"),
+                  static=True)
+            for i in rs.timc_tasks:
+                s.log(f"{name}/timc_mode/{rs.task_names[i]}", rr.SeriesLines(names=rs.task_names[i]),
+                      static=True)
+
+    def log_reference_path(self, rs: RobotStreams, task: str, points: np.ndarray) -> None:
+        """Log the placed waypoints of a Cartesian task's reference (static)."""
+        base = f"world/{rs.name}/references/{task}"
+        self.stream.log(f"{base}/path", rr.LineStrips3D([points], radii=0.001, colors=[[200, 80, 255]]),
+                        static=True)
+        self.stream.log(f"{base}/waypoints", rr.Points3D(points, radii=0.003, colors=[[200, 80, 255]]),
+                        static=True)
+        rs.placed_paths.add(task)
 
     # ------------------------------------------------------------------ status
 
@@ -426,11 +558,23 @@ class MonitorNode:
         if seq % rs.scene_decim == 0:
             self.log_scene(rs, t, msg.measured_position)
 
-    def on_diag(self, rs: RobotStreams, d: Any) -> None:
-        """Buffer one diagnostics message."""
+    def on_diag(self, rs: RobotStreams, d: DiagMessage) -> None:
+        """Buffer one diagnostics message and log the task targets when due."""
         t = d.seq * rs.dt
+        commanding = bool(d.flags & DiagFlags.COMMANDING)
+        e_null, g = rs.energies(d.q, d.dq, t) if commanding else (0.0, None)
         rs.col("joints/dq").add(t, d.dq)
         rs.col("joints/tau").add(t, d.tau)
+        if g is not None:
+            rs.col("joints/tau_total").add(t, d.tau + g)
+        rs.col("energy/nullspace_kinetic").add(t, e_null)
+        for i, name in enumerate(rs.task_names[:d.waypoint.size]):
+            if d.waypoint[i] >= 0.0:
+                rs.col(f"waypoints/{name}").add(t, float(d.waypoint[i]))
+            if d.mode[i] >= 0.0:
+                rs.col(f"timc_mode/{name}").add(t, float(d.mode[i]))
+        if commanding:
+            self.log_targets(rs, t, d)
         if d.scaling.size:
             rs.col("solver/scaling").add(t, d.scaling)
         rs.col("solver/active_rows").add(t, float(d.active.sum()))
@@ -441,11 +585,43 @@ class MonitorNode:
             if first + rows <= d.active.size:
                 rs.col(f"constraints/active/{name}").add(t, float(d.active[first:first + rows].sum()))
         rs.col("energy/kinetic").add(t, d.times["kinetic_energy"])
-        commanding = bool(int(d.flags) & 1)
         rs.col("energy/acceleration").add(t, rs.acceleration_energy(d.q, d.tau) if commanding else 0.0)
         for k in ("compute_us", "compute_us_max", "reply_us", "reply_us_max"):
             rs.col(f"timing/{k}").add(t, d.times[k])
         rs.col("control/commanding").add(t, float(int(d.flags) & 1))
+
+    def log_targets(self, rs: RobotStreams, t: float, d: DiagMessage) -> None:
+        """Log (at ``SCENE_HZ``) TIMC active waypoints by mode and Cartesian reference points."""
+        for ref in rs.reference_paths:
+            if ref.name not in rs.placed_paths and ref.task < d.waypoint.size and d.waypoint[ref.task] >= 0:
+                points = ref.anchored(int(d.waypoint[ref.task]), d.target[ref.task])
+                self.log_reference_path(rs, ref.name, points)
+        if t < rs.next_diag_scene:
+            return
+        rs.next_diag_scene = t + 1.0 / SCENE_HZ - 0.5 * rs.dt
+        s = self.stream
+        s.set_time("robot_time", duration=t)
+        base = f"world/{rs.name}"
+        for i in rs.timc_tasks:
+            if i >= d.mode.size:
+                continue
+            mode = int(d.mode[i])
+            label = TimcMode(mode).name.lower() if mode in TimcMode._value2member_map_ else str(mode)
+            s.log(f"{base}/timc/{rs.task_names[i]}/active",
+                  rr.Points3D([d.target[i]], radii=0.006, colors=[MODE_COLORS.get(mode, [255, 255, 255])],
+                              labels=[f"w{int(d.waypoint[i])} {label}"]))
+        for i in rs.position_tasks:
+            if i >= d.target.shape[0]:
+                continue
+            trail = rs.reference_trails[i]
+            trail.append(d.target[i].copy())
+            if len(trail) > REFERENCE_TRAIL:
+                del trail[0]
+            name = rs.task_names[i]
+            s.log(f"{base}/references/{name}/target",
+                  rr.Points3D([d.target[i]], radii=0.005, colors=[[200, 80, 255]], labels=[name]))
+            s.log(f"{base}/references/{name}/trail",
+                  rr.LineStrips3D([np.array(trail)], radii=0.001, colors=[[200, 80, 255, 120]]))
 
     def on_critical_points(self, rs: RobotStreams, m: Any) -> None:
         """Log one critical-points message: arrows at ``SCENE_HZ``, the smallest distance at ``rate_hz``."""
@@ -493,6 +669,24 @@ class MonitorNode:
             s.log(f"{base}/cones/{cone.name}/axis",
                   rr.Arrows3D(origins=[p], vectors=[CONE_LENGTH * (R @ cone.axis)], radii=0.003,
                               colors=[[255, 80, 0]]))
+        for plane in rs.planes:
+            R, p = rs.scene.frame_pose(plane.frame)
+            top, bottom = plane.boundary_angles()
+            strips = cone_lines(p, plane.normal, top, CONE_LENGTH) + cone_lines(p, plane.normal, bottom,
+                                                                               CONE_LENGTH)
+            centre, quat = plate_pose(plane.normal, 0.0)
+            s.log(f"{base}/planes/{plane.name}",
+                  rr.Boxes3D(centers=[p + centre], half_sizes=[[CONE_LENGTH, CONE_LENGTH, 0.001]],
+                             quaternions=[quat], colors=[[255, 180, 0, 50]], fill_mode="solid"))
+            s.log(f"{base}/planes/{plane.name}/limits",
+                  rr.LineStrips3D(strips, radii=0.0008, colors=[[255, 180, 0]]))
+            s.log(f"{base}/planes/{plane.name}/axis",
+                  rr.Arrows3D(origins=[p], vectors=[CONE_LENGTH * (R @ plane.axis)], radii=0.003,
+                              colors=[[255, 80, 0]]))
+        for body in rs.bodies:
+            R, p = rs.scene.frame_pose(body.frame)
+            shape = body.placed(R, p)
+            s.log(f"{base}/bodies/{body.constraint}/{body.name}", _shape_archetype(shape, shape.center))
         elapsed = t - (rs.t0 if rs.t0 is not None else t)
         for shape in rs.shapes:
             if np.any(shape.velocity):
@@ -510,11 +704,12 @@ class MonitorNode:
                 index = [rr.TimeColumn("robot_time", duration=t)]
                 self.stream.send_columns(f"{rs.name}/{entity}", indexes=index,
                                          columns=rr.Scalars.columns(scalars=vals))
-                if entity == "joints/q":
-                    ends = [rr.TimeColumn("robot_time", duration=np.array([t[0], t[-1]]))]
-                    for i in range(rs.q_min.size):
-                        for side, lim in (("q_min", rs.q_min), ("q_max", rs.q_max)):
-                            self.stream.send_columns(f"{rs.name}/joints/{side}/{i}", indexes=ends,
+                ends = [rr.TimeColumn("robot_time", duration=np.array([t[0], t[-1]]))]
+                for side in rs.limit_of.get(entity, ()):
+                    lim = rs.limits.get(side, np.zeros(0))
+                    for i in range(lim.size):
+                        if np.isfinite(lim[i]):
+                            self.stream.send_columns(f"{rs.name}/{side}/{i}", indexes=ends,
                                                      columns=rr.Scalars.columns(scalars=np.full(2, lim[i])))
                 c.t.clear()
                 c.rows.clear()

@@ -324,3 +324,130 @@ def paths_of(tasks: Sequence[object]) -> list[Path3D]:
 
     return [Path3D(t.name, np.asarray(t.path.build().points, dtype=float), t.r_i, t.r_e, t.r_d)
             for t in tasks if isinstance(t, TimcTaskConfig)]
+
+
+@dataclass(frozen=True, slots=True)
+class Plane:
+    """A rotational plane limit: the frame axis ``u = R u_local`` within ``[min, max]`` of a plane.
+
+    The signed angle ``θ_s = atan2(u·n, ‖u × n‖)``: ``θ_s = max`` is the cone of half-angle
+    ``90° - max`` about ``n``, ``θ_s = min`` the one of ``90° - min``.
+
+    Attributes:
+        name: Constraint name.
+        frame: Constrained frame (URDF name or role).
+        axis: ``u_local``, unit, frame coordinates.
+        normal: Plane normal ``n``, unit, base frame.
+        max: Upper bound of ``θ_s`` [rad].
+        min: Lower bound of ``θ_s`` [rad].
+    """
+
+    name: str
+    frame: str
+    axis: FloatArray
+    normal: FloatArray
+    max: float
+    min: float
+
+    def boundary_angles(self) -> tuple[float, float]:
+        """Half-angles [rad] about ``normal`` of the cones ``θ_s = max`` and ``θ_s = min``."""
+        return 0.5 * math.pi - self.max, 0.5 * math.pi - self.min
+
+
+def planes_of(constraints: Sequence[object]) -> list[Plane]:
+    """The ``rotational_plane`` constraint configs among ``constraints``."""
+    from service.constraints.rotational_plane import RotationalPlaneConfig
+
+    return [Plane(c.name, c.frame, _unit(c.axis), _unit(c.normal), float(c.max),
+                  -float(c.max) if c.min is None else float(c.min))
+            for c in constraints if isinstance(c, RotationalPlaneConfig)]
+
+
+@dataclass(frozen=True, slots=True)
+class Body:
+    """A robot body of an analytic obstacle constraint, fixed to a frame.
+
+    Attributes:
+        constraint: Constraint name.
+        name: Body name.
+        frame: Robot frame (URDF name or role).
+        kind: ``sphere`` or ``capsule``.
+        a: Sphere centre, or capsule segment start [m], frame coordinates.
+        b: Capsule segment end [m], frame coordinates (None for spheres).
+        radius: Radius [m].
+    """
+
+    constraint: str
+    name: str
+    frame: str
+    kind: str
+    a: FloatArray
+    b: FloatArray | None
+    radius: float
+
+    def placed(self, R: FloatArray, p: FloatArray) -> Shape:
+        """The body as a shape in the base frame, for the frame pose ``(R, p)`` [-, m]."""
+        a = p + R @ self.a
+        if self.b is None:
+            return Shape(self.name, "sphere", a, np.zeros(3), radius=self.radius)
+        b = p + R @ self.b
+        return Shape(self.name, "capsule", 0.5 * (a + b), np.zeros(3), radius=self.radius, a=a, b=b)
+
+
+def bodies_of(constraints: Sequence[object]) -> list[Body]:
+    """Robot bodies of the analytic ``obstacle`` constraint configs among ``constraints``."""
+    from service.constraints.analytic_obstacles import RobotCapsuleConfig, RobotSphereConfig
+    from service.constraints.obstacle import ObstacleConfig
+
+    out: list[Body] = []
+    for c in constraints:
+        if not isinstance(c, ObstacleConfig) or c.source != "analytic" or c.geometry is None:
+            continue
+        for b in c.geometry.bodies:
+            if isinstance(b, RobotSphereConfig):
+                out.append(Body(c.name, b.name, b.frame, "sphere", np.asarray(b.center, dtype=float), None,
+                                float(b.radius)))
+            elif isinstance(b, RobotCapsuleConfig):
+                out.append(Body(c.name, b.name, b.frame, "capsule", np.asarray(b.a, dtype=float),
+                                np.asarray(b.b, dtype=float), float(b.radius)))
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class ReferencePath:
+    """The waypoints of a Cartesian position task's ``waypoints`` or ``polygon`` reference.
+
+    Attributes:
+        name: Task name.
+        task: Index of the task in the stack.
+        points: Waypoints [m], shape (n_w, 3), base frame; offsets from the position at reset
+            when ``relative``.
+        relative: The points are offsets (placed once the task's target is known, `anchored`).
+    """
+
+    name: str
+    task: int
+    points: FloatArray
+    relative: bool
+
+    def anchored(self, index: int, target: FloatArray) -> FloatArray:
+        """The placed points, given that waypoint ``index`` is at ``target`` [m]."""
+        if not self.relative:
+            return self.points
+        out: FloatArray = self.points + (np.asarray(target, dtype=float) - self.points[index])
+        return out
+
+
+def reference_paths_of(tasks: Sequence[object]) -> list[ReferencePath]:
+    """The waypoint references of the ``cartesian_position`` task configs among ``tasks``."""
+    from service.references.waypoints import WaypointReference
+    from service.tasks.cartesian_position import CartesianPositionTaskConfig
+
+    out: list[ReferencePath] = []
+    for i, t in enumerate(tasks):
+        if not isinstance(t, CartesianPositionTaskConfig) or t.reference is None:
+            continue
+        ref = t.reference.build(3, None)
+        if isinstance(ref, WaypointReference):
+            out.append(ReferencePath(t.name, i, ref.points.copy(), ref.relative))
+    return out

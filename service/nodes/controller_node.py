@@ -102,7 +102,8 @@ class ControllerNode:
         self.reply = TimingLog()
         self.ctrl = self._build()
         n = self.ctrl.model.nv
-        self._diag = DiagEncoder(setup.id, n, len(self.ctrl.tasks), self.ctrl.solver.n_rows)
+        self._diag = DiagEncoder(setup.id, n, len(self.ctrl.tasks), self.ctrl.solver.n_rows,
+                                 tasks=self.ctrl.tasks)
         self._zero_ext = np.zeros(n)
         self._use_ext = setup.scenario.controller.use_external_torque
         self._late_us = cell.timing.late_reply * self.dt * 1e6

@@ -1,11 +1,14 @@
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from drivers.fri.protocol import ConnectionQuality, SessionState
 from drivers.fri.wire import HEADER_SIZE, DecodeError, DecodeStats
-from service.nodes.diag import COUNTERS, TIMES, DiagEncoder, DiagFlags, decode_diag, diag_size
+from service.nodes.diag import COUNTERS, DIAG_LAYOUT, TIMES, DiagEncoder, DiagFlags, decode_diag, diag_size
+
+ROBOT = Path(__file__).resolve().parents[2] / "configs" / "robots" / "iiwa14" / "robot.yaml"
 
 
 def _encoded(n=7, n_tasks=3, n_rows=14, seed=0):
@@ -17,8 +20,14 @@ def _encoded(n=7, n_tasks=3, n_rows=14, seed=0):
     ref["scaling"] = rng.uniform(size=n_tasks)
     ref["task_error"] = rng.uniform(size=n_tasks)
     ref["active"] = (rng.uniform(size=n_rows) > 0.5).astype(float)
+    ref["waypoint"] = rng.integers(-1, 50, size=n_tasks).astype(float)
+    ref["mode"] = rng.integers(-1, 4, size=n_tasks).astype(float)
+    ref["target"] = rng.normal(size=(n_tasks, 3))
     enc.scaling[:] = ref["scaling"]
     enc.task_error[:] = ref["task_error"]
+    enc.waypoint[:] = ref["waypoint"]
+    enc.mode[:] = ref["mode"]
+    enc.target[:] = ref["target"]
     enc.active[:] = ref["active"]
     counters = tuple(range(10, 10 + len(COUNTERS)))
     times = tuple(float(x) for x in rng.uniform(size=len(TIMES)))
@@ -47,7 +56,67 @@ def test_no_tasks_no_rows():
     data = bytes(enc.encode(seq=0, stamp_ns=0, session_state=0, quality=0, flags=0, iterations=0,
                             counters=(0,) * len(COUNTERS), times=(0.0,) * len(TIMES)))
     m = decode_diag(data)
-    assert m.scaling.shape == (0,) and m.active.shape == (0,)
+    assert m.scaling.shape == (0,) and m.active.shape == (0,) and m.target.shape == (0, 3)
+
+
+def test_layout_byte_is_checked():
+    data, *_ = _encoded()
+    layout_at = HEADER_SIZE + 7
+    assert data[layout_at] == DIAG_LAYOUT == 2
+    for old in (0, 1, 3):  # 0: layout 1 (reserved byte), anything else unknown
+        with pytest.raises(DecodeError) as exc:
+            decode_diag(data[:layout_at] + bytes([old]) + data[layout_at + 1:])
+        assert exc.value.reason == "bad_version" and f"layout {DIAG_LAYOUT}, got {old}" in str(exc.value)
+
+
+def test_layout_1_message_is_rejected():
+    """A message of layout 1 (no task state fields) has the old length and a zero layout byte."""
+    data, *_ = _encoded(n_tasks=3)
+    old = data[:HEADER_SIZE + 7] + b"\0" + data[HEADER_SIZE + 8:len(data) - 14 - 5 * 8 * 3] + data[-14:]
+    with pytest.raises(DecodeError, match="bad_version"):
+        decode_diag(old)
+
+
+def test_encoder_reads_timc_and_position_task_state():
+    from pydantic import TypeAdapter
+
+    from service.config.robot import load_robot_config
+    from service.model.robot_model import RobotModel
+    from service.tasks.factory import TaskConfig, build_task
+    from service.tasks.timc import TimcMode
+
+    model = RobotModel(load_robot_config(ROBOT))
+    adapter: TypeAdapter = TypeAdapter(TaskConfig)
+    pts = [[0.5, 0.0, 0.4], [0.52, 0.0, 0.4], [0.54, 0.0, 0.4]]
+    cfgs = [
+        {"kind": "timc", "name": "scan", "frame": "tcp", "path": {"kind": "points", "points": pts},
+         "r_i": 0.02, "r_e": 0.03, "r_d": 0.005},
+        {"kind": "cartesian_position", "name": "star", "frame": "tcp", "stiffness": 100.0, "damping": 20.0,
+         "reference": {"kind": "waypoints", "points": pts, "tolerance": 0.001}},
+        {"kind": "cartesian_position", "name": "hold", "frame": "tcp", "stiffness": 100.0, "damping": 20.0},
+        {"kind": "joint_damping", "name": "damping", "damping": 5.0},
+    ]
+    tasks = [build_task(adapter.validate_python(c), model) for c in cfgs]
+    enc = DiagEncoder(1, 7, 4, 0, tasks=tasks)
+    q = np.radians([0.0, 30.0, 0.0, -80.0, 0.0, 60.0, 0.0])
+    snap = model.update(q, np.zeros(7))
+    for task in tasks:
+        task.reset(snap, 0.0)
+        task.compute(snap, 0.0)
+    timc, star = tasks[:2]
+    timc.index, star.reference.index = 1, 2  # as if the paths were followed that far
+    m = decode_diag(bytes(enc.encode(seq=1, stamp_ns=0, session_state=4, quality=3, flags=1, iterations=0,
+                                     counters=(0,) * len(COUNTERS), times=(0.0,) * len(TIMES))))
+    tcp = snap.frames[model.resolve_frame("tcp")].p
+    assert timc.mode in (TimcMode.INTERACTION, TimcMode.TRANSITION, TimcMode.TRAJECTORY)
+    np.testing.assert_array_equal(m.waypoint, [1.0, 2.0, -1.0, -1.0])
+    np.testing.assert_array_equal(m.mode, [float(int(timc.mode)), -1.0, -1.0, -1.0])
+    np.testing.assert_array_equal(m.target[0], pts[1])
+    np.testing.assert_array_equal(m.target[1], star.reference.x)
+    np.testing.assert_allclose(m.target[2], tcp, atol=1e-12)  # hold: the position at reset
+    np.testing.assert_array_equal(m.target[3], 0.0)
+    with pytest.raises(ValueError, match="expected 4 tasks"):
+        DiagEncoder(1, 7, 4, 0, tasks=tasks[:3])
 
 
 def _nan_in_q(b):
