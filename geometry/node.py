@@ -12,7 +12,11 @@ Timing:
 - ``lockstep``: one cycle as soon as every robot has a new state (the drivers step together
   because every controller of the scene waits for the message of its state's counter before it
   answers), so the run is deterministic. Timestamps are robot times (the drivers start together,
-  so their clocks agree).
+  so their clocks agree). Robots out of step (a driver that stepped without its controller at
+  start-up, or robots that ran on while the geometry process was down) are brought level: a
+  cycle needs new states only of the robots *behind* (robot time within half a period of the
+  oldest) and answers only those; a robot ahead gets no message (its controller waits, then
+  steps on old data, which holds its rows) until the others have caught up.
 - ``realtime``: cycles at ``rate_hz`` on the newest states. The other robots' states are
   placed on the controlled robot's clock by their arrival times: a row's timestamp is the robot
   time of the oldest state it used.
@@ -257,21 +261,25 @@ class GeometryNode:
             if any(rs.seq < 0 for rs in robots):
                 continue
             if lockstep:
-                if not all(rs.fresh for rs in robots):
+                t_min = min(rs.t for rs in robots)
+                behind = [rs for rs in robots if rs.t <= t_min + 0.5 * rs.setup.dt]
+                if not all(rs.fresh for rs in behind):
                     continue
+                self._cycle(lockstep, behind)
+                continue
             else:
                 if now < next_cycle or not any(rs.fresh for rs in robots):
                     continue
                 next_cycle = max(next_cycle + period, now - period)
-            self._cycle(lockstep)
+            self._cycle(lockstep, robots)
 
-    def _cycle(self, lockstep: bool) -> None:
+    def _cycle(self, lockstep: bool, answer: list[_RobotState]) -> None:
+        """One geometry cycle on the newest states; publishes the rows of the robots ``answer``."""
         t0 = time.perf_counter()
         states = self._states
         for name, rs in self.robots.items():
             t = rs.t if lockstep else rs.arrival
             states[name] = rs.model.update(rs.q, rs.velocity.value, t)
-            rs.fresh = False
         self.scene.update(states)
         points = {name: self.scene.critical_points(name) for name in self.robots}
         compute_us = (time.perf_counter() - t0) * 1e6
@@ -282,6 +290,9 @@ class GeometryNode:
         rejected = sum(self.stats.rejected.values())
         stamp = time.monotonic_ns()
         for name, rs in self.robots.items():
+            if not any(rs is a for a in answer):
+                continue
+            rs.fresh = False
             shift = 0.0 if lockstep else rs.t - rs.arrival
             payload = rs.encoder.encode(points[name], seq=rs.seq, stamp_ns=stamp, cycle=self.cycles,
                                         t_state=rs.t, time_shift=shift, compute_us=compute_us,

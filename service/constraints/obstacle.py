@@ -26,13 +26,29 @@ braking distance from ``v_max``) lets an approach at up to ``v_max`` stop in tim
 conservative: the distance is reduced by ``(‖ẋ_c,o‖ + ‖ṗ_r‖) · age``, the farthest the pair can
 have closed since.
 
-**Old or missing data** (``max_age``, ``brake_after``): when the newest data of the source (for
-a bus-fed source, the robot state the geometry process used; otherwise the newest row) is older
-than ``max_age``, every row with a last known point is held at its limit (``c ≥ -d_s``): no
-approach towards the last known obstacles, an approach under way is braked with ``|a_min|``. A
-bus-fed source that has never received data counts as old from controller time 0. Older than
-``max_age + brake_after``: `SafetyStop` (the controller falls back to damping and the robot
-brakes).
+**Old or missing data** (``max_age``, ``brake_after``): the age of the source's newest data is
+judged every cycle (a bus-fed source: the robot state the geometry process used; a source that
+has never delivered counts as old from controller time 0; otherwise the newest row).
+
+1. *Hold* (age > ``max_age``): every row with a last known point keeps it. The robot point stays
+   fixed on its link (carried along with the link's motion since the last fresh cycle), the
+   obstacle point is taken at rest where it was last seen, the direction ``u_c`` is held, and the
+   coordinate is held on or past its limit, ``c = max(-d, -d_s)`` with ``ċ = J_c q̇``: the
+   approach speed bound is zero (an approach under way is braked with ``|a_min|``), so the robot
+   approaches none of the last known obstacle points; it may move away. (Extrapolating the
+   obstacle's last velocity instead asks every row for a retreat of its own direction at once:
+   30 conflicting rows that threw the arm about in a first cross-process test; ``q̇ = 0``
+   satisfies all the held rows together.) Rows without a last point stay inactive.
+2. *Stop* (age > ``max_age + brake_after``): ``nv`` stop rows (joint accelerations, appended
+   after the pair rows when ``brake_after`` is finite, inactive otherwise) take over with the
+   box ``c̈_min = c̈_max = clip(-D_stop q̇, ±a_stop)``: every joint brakes to rest and is then held
+   (the tasks keep no freedom). The pair rows are inactive meanwhile (with all joints
+   prescribed they would only add a rank-deficient conflict); braking every joint at the same
+   rate keeps the direction of the joint motion, so the approach rates of the held rows keep
+   their sign while they shrink. `stopping` is set.
+
+Fresh data again (age ≤ ``max_age``) ends both at once: the rows follow the new points and the
+tasks resume. `conservative` / `stopping` tell the node (events) and the tests.
 
 **Touching points** (``‖x_c,o - x_c,r‖ < 1e-9``): the row keeps its last direction, else uses the
 direction from the frame origin to ``x_c,o``.
@@ -41,6 +57,7 @@ direction from the frame origin to ``x_c,o``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -50,12 +67,12 @@ from pydantic import Field, ValidationInfo, field_validator, model_validator
 from service.config.base import StrictModel, resolve_file
 from service.constraints.analytic_obstacles import AnalyticObstaclesConfig
 from service.constraints.bus_source import BusCriticalPointSource
-from service.constraints.critical_point import CriticalPointSource
+from service.constraints.critical_point import CriticalPoint, CriticalPointSource
 from service.constraints.frame_rows import norm3, point_row, point_velocity
 from service.constraints.shaped import ShapedConstraint
 from service.constraints.shaping import DEFAULT_RECOVERY_RATE, ShapingLimits, make_limits
 from service.errors import ConfigError, SafetyStop
-from service.model.snapshot import ModelSnapshot
+from service.model.snapshot import FrameState, ModelSnapshot
 
 if TYPE_CHECKING:
     from service.model.robot_model import RobotModel
@@ -84,8 +101,10 @@ class ObstacleConfig(StrictModel):
         scene: Bus source: the collision-scene YAML the geometry process uses (`SceneConfig`;
             relative to this file); it fixes the rows.
         robot: Bus source: this robot's name in the scene.
-        max_age: Data older than this [s] makes the rows conservative (see the module docstring).
-        brake_after: Conservative for longer than this [s]: `SafetyStop` (the robot brakes).
+        max_age: Data older than this [s] holds the rows (no approach; see the module docstring).
+        brake_after: Held for longer than this [s]: the stop rows brake every joint to rest.
+        stop_damping: ``D_stop`` [1/s] of the stop rows (``q̈ = -D_stop q̇``).
+        stop_deceleration: ``a_stop`` [rad/s²]: largest braking acceleration per joint.
     """
 
     kind: Literal["obstacle"]
@@ -103,6 +122,8 @@ class ObstacleConfig(StrictModel):
     robot: str | None = None
     max_age: float = Field(default=math.inf, gt=0.0)
     brake_after: float = Field(default=math.inf, ge=0.0)
+    stop_damping: float = Field(default=20.0, gt=0.0, allow_inf_nan=False)
+    stop_deceleration: float = Field(default=5.0, gt=0.0, allow_inf_nan=False)
 
     @field_validator("scene", mode="before")
     @classmethod
@@ -145,7 +166,8 @@ class ObstacleConfig(StrictModel):
                 raise ConfigError(f"constraint {self.name!r}: analytic source needs geometry")
             source = self.geometry.build()
         return ObstacleConstraint(model.nv, source, self.limits(len(source.pairs)), name=self.name,
-                                  max_age=self.max_age, brake_after=self.brake_after)
+                                  max_age=self.max_age, brake_after=self.brake_after,
+                                  stop_damping=self.stop_damping, stop_deceleration=self.stop_deceleration)
 
 
 class ObstacleConstraint(ShapedConstraint):
@@ -154,36 +176,64 @@ class ObstacleConstraint(ShapedConstraint):
     Args:
         nv: Number of joints.
         source: The critical-point source (fixed pairs, one row each).
-        limits: Limits of the rows (``c_max = -d_s``, approach speed, braking).
+        limits: Limits of the ``m`` pair rows (``c_max = -d_s``, approach speed, braking).
         name: Constraint name.
-        max_age: Data older than this [s] holds every row at its limit.
-        brake_after: Data older than ``max_age + brake_after`` [s] raises `SafetyStop`.
+        max_age: Data older than this [s] holds the rows (no approach).
+        brake_after: Data older than ``max_age + brake_after`` [s]: the stop rows brake the robot
+            to rest. Finite: the constraint has ``m + nv`` rows (pair rows, then stop rows).
+        stop_damping: ``D_stop`` [1/s] of the stop rows.
+        stop_deceleration: ``a_stop`` [rad/s²] of the stop rows.
 
     Attributes:
-        direction: ``u_c`` of every row of the last cycle, shape (m, 3).
+        pair_rows: Number of pair rows ``m`` (the first rows).
+        direction: ``u_c`` of every pair row of the last cycle, shape (m, 3).
         data_age: Age of the source's newest data in the last cycle [s].
-        conservative: The last cycle held the rows at their limits (old data).
-        missing: Rows without a critical point in the last cycle.
-        stale: Rows whose critical point was older than the snapshot in the last cycle.
+        conservative: The last cycle held the rows (old data: no approach).
+        stopping: The last cycle braked every joint with the stop rows (data old for longer
+            than ``brake_after``).
+        missing: Pair rows without a critical point in the last cycle.
+        stale: Pair rows whose critical point was older than the snapshot in the last cycle.
     """
 
     flags_rows = True
 
     def __init__(
         self, nv: int, source: CriticalPointSource, limits: ShapingLimits, *, name: str = "obstacles",
-        max_age: float = math.inf, brake_after: float = math.inf,
+        max_age: float = math.inf, brake_after: float = math.inf, stop_damping: float = 20.0,
+        stop_deceleration: float = 5.0,
     ) -> None:
         m = len(source.pairs)
         if limits.dim != m:
             raise ConfigError(f"constraint {name!r}: expected limits for {m} pairs, got {limits.dim}")
         if m == 0:
             raise ConfigError(f"constraint {name!r}: the source has no pairs")
+        if not (stop_damping > 0.0 and stop_deceleration > 0.0):
+            raise ConfigError(f"constraint {name!r}: expected stop_damping > 0 and stop_deceleration > 0, "
+                              f"got {stop_damping}, {stop_deceleration}")
+        self.pair_rows = m
+        self.stop_rows = nv if math.isfinite(brake_after) else 0
+        if self.stop_rows:
+            free = make_limits(nv)  # no limits: the stop rows' box is set in _after_shaping
+            limits = ShapingLimits(*(np.concatenate((a, b)) for a, b in zip(limits, free, strict=True)))
         super().__init__(name, nv, limits)
         self.source = source
         self.max_age = float(max_age)
         self.brake_after = float(brake_after)
+        self.stop_damping = float(stop_damping)
+        self.stop_deceleration = float(stop_deceleration)
         self.data_age = 0.0
         self.conservative = False
+        self.stopping = False
+        if self.stop_rows:
+            self._J[m:] = np.eye(nv)
+        self._q_dot = np.zeros(nv)
+        self._frames = tuple(source.frames)
+        self._pose_R = np.zeros((len(self._frames), 3, 3))
+        self._pose_p = np.zeros((len(self._frames), 3))
+        self._pose_of = {f: k for k, f in enumerate(self._frames)}
+        self._posed = False
+        self._x = np.zeros(3)
+        self._rl = np.zeros(3)
         self.direction = np.zeros((m, 3))
         self.missing = np.zeros(m, dtype=bool)
         self.stale = np.zeros(m, dtype=bool)
@@ -204,15 +254,30 @@ class ObstacleConstraint(ShapedConstraint):
         """Frames the source's critical points refer to."""
         return self.source.frames
 
+    def _newest(self, snap: ModelSnapshot, points: Sequence[CriticalPoint | None]) -> float:
+        """Time of the source's newest data [s, controller time] (see the module docstring)."""
+        src = self.source
+        if isinstance(src, BusCriticalPointSource):
+            return src.data_time() if src.has_data else 0.0
+        newest = max((cp.timestamp for cp in points if cp is not None), default=-math.inf)
+        return snap.t if newest == -math.inf else newest  # nothing in range: no age to judge
+
     def _update(self, snap: ModelSnapshot) -> None:
         points = self.source.critical_points(snap)
-        if len(points) != self.dim:
+        m = self.pair_rows
+        if len(points) != m:
+            raise SafetyStop(f"constraint {self.name!r}: expected {m} critical points, got {len(points)}")
+        self.data_age = age_data = snap.t - self._newest(snap, points)
+        hold = age_data > self.max_age and self._posed
+        self.conservative = age_data > self.max_age
+        self.stopping = self.stop_rows > 0 and age_data > self.max_age + self.brake_after
+        if self.conservative and not self.stop_rows and age_data > self.max_age + self.brake_after:
             raise SafetyStop(
-                f"constraint {self.name!r}: expected {self.dim} critical points, got {len(points)}"
+                f"constraint {self.name!r}: critical points {age_data * 1e3:.1f} ms old "
+                f"(limit {self.max_age * 1e3:.1f} ms + {self.brake_after * 1e3:.1f} ms): braking"
             )
         self.missing[:] = False
         self.stale[:] = False
-        newest = -math.inf
         for i, cp in enumerate(points):
             if cp is None:
                 self._row_missing(i)
@@ -226,6 +291,9 @@ class ObstacleConstraint(ShapedConstraint):
                 )
             f = snap.frame(cp.frame)
             u = self.direction[i]
+            if hold and self._has_dir[i]:
+                self._hold_row(i, cp, f, snap)
+                continue
             np.subtract(cp.obstacle_point, cp.robot_point, out=self._diff)
             gap = norm3(self._diff)
             if gap > _TOUCH:
@@ -244,33 +312,49 @@ class ObstacleConstraint(ShapedConstraint):
             v_obs = float(u @ cp.obstacle_velocity)
             self._dc[i] = v_rob - v_obs
             dist = cp.distance
-            newest = max(newest, cp.timestamp)
             age = snap.t - cp.timestamp
             if age > 0.0:
                 point_velocity(f, self._r, self._vp)
                 dist -= (norm3(cp.obstacle_velocity) + norm3(self._vp)) * age
                 self.stale[i] = True
             self._c[i] = -dist
-        self._check_age(snap, newest)
-
-    def _check_age(self, snap: ModelSnapshot, newest: float) -> None:
-        """Hold the rows at their limits when the data is old; stop when it stays old."""
-        src = self.source
-        if isinstance(src, BusCriticalPointSource):
-            newest = src.data_time() if src.has_data else 0.0
-        elif newest == -math.inf:
-            newest = snap.t  # nothing in range: no age to judge
-        self.data_age = age = snap.t - newest
-        self.conservative = age > self.max_age
+            if self.conservative:  # old data before any fresh cycle: hold at the limit
+                self._c[i] = max(self._c[i], float(self.c_max[i]))
         if not self.conservative:
-            return
-        if age > self.max_age + self.brake_after:
-            raise SafetyStop(
-                f"constraint {self.name!r}: critical points {age * 1e3:.1f} ms old "
-                f"(limit {self.max_age * 1e3:.1f} ms + {self.brake_after * 1e3:.1f} ms): braking"
-            )
-        known = ~self.missing
-        np.maximum(self._c, self.c_max, out=self._c, where=known)
+            self._keep_poses(snap)
+        if self.stop_rows:
+            np.copyto(self._dc[m:], snap.dq)
+            np.copyto(self._q_dot, snap.dq)
+            self._c[m:] = 0.0
+            self._dJdq[m:] = 0.0
+            if self.stopping:
+                self._inactive[:m] = True
+            else:
+                self._inactive[m:] = True
+
+    def _keep_poses(self, snap: ModelSnapshot) -> None:
+        """Remember the frames' poses of a fresh cycle (the hold carries points along from them)."""
+        for k, name in enumerate(self._frames):
+            f = snap.frame(name)
+            np.copyto(self._pose_R[k], f.R)
+            np.copyto(self._pose_p[k], f.p)
+        self._posed = True
+
+    def _hold_row(self, i: int, cp: CriticalPoint, f: FrameState, snap: ModelSnapshot) -> None:
+        """Row ``i`` from its last point while the data is old (module docstring, *Hold*)."""
+        u = self.direction[i]
+        k = self._pose_of[cp.frame]
+        # robot point fixed on its link: local offset at the last fresh pose, carried to the current
+        np.subtract(cp.robot_point, self._pose_p[k], out=self._x)
+        np.dot(self._x, self._pose_R[k], out=self._rl)
+        np.dot(f.R, self._rl, out=self._r)
+        np.add(f.p, self._r, out=self._x)
+        self._x -= cp.robot_point  # robot point's displacement since the data
+        moved = float(u @ self._x)
+        self._dJdq[i] = point_row(f, self._r, u, self._J[i], self._tmp, self._tmp_row)
+        self._dc[i] = float(self._J[i] @ snap.dq)
+        self._c[i] = max(-(cp.distance - moved), float(self.c_max[i]))
+        self.stale[i] = True
 
     def _row_missing(self, i: int) -> None:
         self.missing[i] = True
@@ -281,6 +365,12 @@ class ObstacleConstraint(ShapedConstraint):
         self._c[i] = self.c_max[i] - 1.0  # finite stand-in for shaping; reported as -inf
 
     def _after_shaping(self) -> None:
-        self._lo[:] = -math.inf
+        m = self.pair_rows
+        self._lo[:m] = -math.inf
         if self.missing.any():
-            np.copyto(self._c, -math.inf, where=self.missing)
+            np.copyto(self._c[:m], -math.inf, where=self.missing)
+        if self.stopping:
+            lo, hi = self._lo[m:], self._hi[m:]
+            np.multiply(self._q_dot, -self.stop_damping, out=hi)
+            np.clip(hi, -self.stop_deceleration, self.stop_deceleration, out=hi)
+            np.copyto(lo, hi)

@@ -1,8 +1,9 @@
 # Thesis 4.6.3, robot 1: from q0 = [0, 20, 0, -90, 0, 90, 0] deg the TCP goes to the target midway
 # between the two bases (0.35 m along +y) and back, speed limited at 0.5 m/s (eq. 4.27-4.28); it
 # avoids robot 2 with critical points from the cell's geometry process: safe distance 0.04 m,
-# relative approach speed <= 0.4 m/s. Data older than 5 ms holds the rows at their limits (no
-# approach); older than 105 ms the robot brakes.
+# relative approach speed <= 0.4 m/s. Data older than 5 ms holds the rows (no approach towards
+# the last known points); older than 105 ms every joint brakes to rest (stop rows) until fresh
+# data returns.
 name: two_iiwa_r1
 description: Thesis 4.6.3 robot 1 - TCP to the common target and back, avoiding robot 2 (bus critical points)
 robot: ../../robots/iiwa14/robot.yaml
@@ -33,6 +34,15 @@ controller:
       name: damping
       damping: 5.0
   constraints:
+    # the robot's joint limits (thesis Table 4.1's speeds and accelerations): without them the
+    # avoidance whips the light wrist (joint 6 at 4.9 rad/s in the approach)
+    - kind: joint_limits
+      name: joint_limits
+      position_min: {deg: [-165, -115, -165, -115, -165, -115, -170]}
+      position_max: {deg: [165, 115, 165, 115, 165, 115, 170]}
+      velocity_max: {deg: [100, 120, 110, 130, 130, 180, 180]}
+      acceleration_max: {deg: [300, 300, 300, 300, 300, 300, 300]}
+      braking_fraction: 0.9
     - kind: obstacle
       name: robot2
       source: bus
@@ -41,6 +51,9 @@ controller:
       safe_distance: 0.04
       approach_velocity_max: 0.4
       braking: 4.0
+      # every row within the geometry's range (cutoff 0.3 m) is active, as in the thesis: the two
+      # TCPs close at up to 1 m/s, which needs (1 - 0.4^2) / (2 * 0.9 * 4) = 0.12 m to brake to v_max
+      activation: 0.26
       max_age: 0.005
       brake_after: 0.1
       braking_fraction: 0.9
