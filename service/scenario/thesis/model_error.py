@@ -190,7 +190,22 @@ def study_violations(study: StudyResult) -> list[Violations]:
 
 
 def worst_by_case(rows: Sequence[Violations]) -> dict[str, dict[str, float]]:
-    """Per case the worst position [%], orientation [deg] and velocity [%] over every scenario."""
+    """Per case the worst position [%], orientation [deg] and velocity [%] over every scenario.
+
+    Also the largest increase of each over the same scenario's ``nominal`` run (``*_increase``;
+    NaN without a nominal run): what the model error adds to what the scenario does anyway.
+    """
+    nominal = {r.scenario: r for r in rows if r.case == "nominal"}
+
+    def increase(r: Violations, key: str) -> float:
+        n = nominal.get(r.scenario)
+        if n is None:
+            return math.nan
+        a, b = getattr(r, key), getattr(n, key)
+        a = 0.0 if math.isnan(a) else a
+        b = 0.0 if math.isnan(b) else b
+        return a - b
+
     out: dict[str, dict[str, float]] = {}
     for case in CASES:
         group = [r for r in rows if r.case == case]
@@ -200,6 +215,9 @@ def worst_by_case(rows: Sequence[Violations]) -> dict[str, dict[str, float]]:
             "position_pct": _nanmax(r.position_pct for r in group),
             "orientation_deg": _nanmax(r.rotation_deg for r in group),
             "velocity_pct": _nanmax(r.velocity_pct for r in group),
+            "position_pct_increase": _nanmax(increase(r, "position_pct") for r in group),
+            "orientation_deg_increase": _nanmax(increase(r, "rotation_deg") for r in group),
+            "velocity_pct_increase": _nanmax(increase(r, "velocity_pct") for r in group),
             "runs": float(len(group)),
             "runs_not_ok": float(sum(not r.ok for r in group)),
         }
@@ -225,13 +243,16 @@ def markdown(name: str, rows: Sequence[Violations]) -> str:
     md += ["", "Worst over the scenarios per case, beside the thesis's real-robot figures "
            f"(position <= {THESIS['position_pct']:g} %, orientation <= {THESIS['orientation_deg']:g} deg, "
            f"velocity <= {THESIS['velocity_pct']:g} %):", "",
-           "| case | what differs | position [%] | orientation [deg] | velocity [%] |",
-           "|---|---|---|---|---|"]
+           "| case | what differs | position [%] | orientation [deg] | velocity [%] "
+           "| increase over nominal (pos % / ori deg / vel %) | runs not ok |",
+           "|---|---|---|---|---|---|---|"]
     for case, w in worst_by_case(rows).items():
+        inc = (f"{_f(w['position_pct_increase'])} / {_f(w['orientation_deg_increase'])} / "
+               f"{_f(w['velocity_pct_increase'])}")
         md.append(f"| {case} | {CASES[case]} | {_f(w['position_pct'])} | {_f(w['orientation_deg'])} "
-                  f"| {_f(w['velocity_pct'])} |")
+                  f"| {_f(w['velocity_pct'])} | {inc} | {int(w['runs_not_ok'])} of {int(w['runs'])} |")
     md.append(f"| thesis (real LBR) | | {THESIS['position_pct']:g} | {THESIS['orientation_deg']:g} "
-              f"| {THESIS['velocity_pct']:g} |")
+              f"| {THESIS['velocity_pct']:g} | | |")
     return "\n".join(md) + "\n"
 
 

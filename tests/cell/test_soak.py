@@ -1,0 +1,72 @@
+"""Soak of a realtime cell (tools/soak.py): the repeated push schedule, and a 60 s run (long)."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _soak() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("soak", ROOT / "tools" / "soak.py")
+    if spec is None or spec.loader is None:
+        raise ImportError("tools/soak.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["soak"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_pushes_repeat_every_period() -> None:
+    soak = _soak()
+    w = [{"name": "push", "body": "flange", "force": [0, 0, -20], "t0": 2.5, "t1": 3.5, "ramp": 0.1}]
+    out = soak.repeat_wrenches(w, 6.0, 20.0)
+    assert [(x["t0"], x["t1"]) for x in out] == [(2.5 + 6 * k, 3.5 + 6 * k) for k in range(4)]
+    assert [x["name"] for x in out] == ["push_0", "push_1", "push_2", "push_3"]
+    assert all(x["force"] == [0, 0, -20] and x["ramp"] == 0.1 for x in out)
+    with pytest.raises(ValueError, match="after the period"):
+        soak.repeat_wrenches(w, 3.0, 20.0)
+    with pytest.raises(ValueError, match="never ends"):
+        soak.repeat_wrenches([{"name": "hold", "body": "flange", "t0": 1.0, "t1": None}], 6.0, 20.0)
+
+
+def test_prepared_cell_is_valid_and_on_fresh_loopback_ports(tmp_path: Path) -> None:
+    """The copied cell loads, every endpoint is a loopback port, pushes cover the run."""
+    from service.config.cell import load_cell, load_robot_setup
+
+    soak = _soak()
+    cell_path, info = soak.prepare(ROOT / "configs" / "cells" / "default.yaml", tmp_path, 60.0, None)
+    cell = load_cell(cell_path)
+    assert all(ep.startswith("tcp/127.0.0.1:") for ep in cell.every_listen())
+    assert "tcp/127.0.0.1:7447" not in cell.every_listen()
+    setup = load_robot_setup(cell, "iiwa")
+    t1 = [w.t1 for w in setup.scenario.sim.wrenches]
+    assert len(t1) == info["robots"]["iiwa"]["pushes"] >= 10 and max(t for t in t1 if t is not None) > 60.0
+    assert cell.security.mode == "on" and cell.monitor.output == "rrd"
+    data = yaml.safe_load(cell_path.read_text(encoding="utf-8"))
+    assert data["timing"]["mode"] == "realtime"
+
+
+@pytest.mark.long
+def test_soak_60s(tmp_path: Path) -> None:
+    """60 s of the default cell under repeated pushes: issue 8's soak bounds."""
+    soak = _soak()
+    rt = 50 if os.geteuid() == 0 else None
+    report = soak.run(ROOT / "configs" / "cells" / "default.yaml", tmp_path, 60.0, None, rt_priority=rt)
+    print("\n" + soak.format_report(report))
+    s = report["summary"]
+    d = report["drivers"]["iiwa"]
+    assert d["commanding_cycles"] >= 60000, d
+    assert report["recording_bytes"] > 0
+    for name in ("iiwa.driver", "iiwa.controller"):
+        assert report["rss"][name]["growth_pct"] is not None
+    assert s["session_drops"] == 0, s
+    assert s["late_fraction"] <= 1e-3, s
+    assert s["rss_growth_pct_max"] <= 5.0, report["rss"]
