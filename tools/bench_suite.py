@@ -15,7 +15,10 @@ Per-cycle compute
     per cycle: ``RobotModel.update`` + ``Solver.solve`` (tasks and constraints included); the first
     ``--warm`` cycles are dropped. A baseline (``np.dot`` of two 7×7 matrices into a buffer) is
     timed before every cycle and reported as ``×base`` = p50 / baseline p50 of the same run: the
-    ratio moves much less with the machine's load than the µs do.
+    ratio moves much less with the machine's load than the µs do. The same span is also timed in
+    the thread's CPU time (``time.thread_time_ns``, ``CPU p50``): on a loaded machine the wall time
+    of a cycle includes the time the process was preempted, the CPU time does not; the ratios to
+    the floor and to TSID are given on both (the tables show the CPU-time ratios).
 
 Tasks (highest priority first)
     1 task: tcp position (OSC, K = 400 1/s², critically damped) tracking a circle of r = 0.12 m
@@ -109,6 +112,7 @@ LABELS = {
 }
 FAR_FRAMES = ("elbow", "iiwa_link_3", "iiwa_link_5", "iiwa_link_6", "iiwa_link_7")
 clock = time.perf_counter_ns
+cpu_clock = time.thread_time_ns
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -259,7 +263,7 @@ def closed_loop(
     scale = push_scale(n)
     tau_ext = np.zeros(n)
     A, B = np.random.default_rng(1).random((7, 7)), np.zeros((7, 7))
-    total, upd, base = np.zeros(cycles), np.zeros(cycles), np.zeros(cycles)
+    total, upd, base, cpu = np.zeros(cycles), np.zeros(cycles), np.zeros(cycles), np.zeros(cycles)
     active = np.zeros(cycles)
     scaled = stops = failures = 0
     release = getattr(solver, "release_stop", None)
@@ -272,6 +276,7 @@ def closed_loop(
         t = k * DT
         b0 = clock()
         np.dot(A, A, out=B)
+        c0 = cpu_clock()
         t0 = clock()
         snap = model.update(q, dq, t)
         t1 = clock()
@@ -283,9 +288,11 @@ def closed_loop(
             tau = np.asarray(snap.g) - np.asarray(snap.M) @ (10.0 * dq)
             ok = False
         t2 = clock()
+        c2 = cpu_clock()
         if k >= warm:
             i = k - warm
             base[i], upd[i], total[i] = (t0 - b0) * 1e-3, (t1 - t0) * 1e-3, (t2 - t0) * 1e-3
+            cpu[i] = (c2 - c0) * 1e-3
             if ok:
                 active[i] = float(res.diag.active.sum())
                 scaled += int(bool((res.diag.scaling < 1.0 - 1e-6).any()))
@@ -304,6 +311,7 @@ def closed_loop(
         "base_p50": b50,
         "x_base": s["p50"] / b50,
         "update": stats(upd),
+        "cpu": stats(cpu),
         "active_rows_mean": float(active.mean()),
         "active_cycles": float((active > 0).mean()),
         "scaled_cycles": scaled / cycles,
@@ -332,23 +340,26 @@ def floor_loop(robot: Path, q0: np.ndarray, cycles: int, warm: int) -> dict[str,
     xd, dxd, ddxd = np.zeros(3), np.zeros(3), np.zeros(3)
     q, dq = q0.copy(), np.zeros(n)
     A, B = np.random.default_rng(1).random((7, 7)), np.zeros((7, 7))
-    total, base = np.zeros(cycles), np.zeros(cycles)
+    total, base, cpu = np.zeros(cycles), np.zeros(cycles), np.zeros(cycles)
     gc.collect()
     for k in range(warm + cycles):
         b0 = clock()
         np.dot(A, A, out=B)
+        c0 = cpu_clock()
         t0 = clock()
         circle_ref(p0, k * DT, xd, dxd, ddxd)
         tau = floor.step(q, dq, xd, dxd, ddxd)
         t1 = clock()
+        c1 = cpu_clock()
         if k >= warm:
             base[k - warm], total[k - warm] = (t0 - b0) * 1e-3, (t1 - t0) * 1e-3
+            cpu[k - warm] = (c1 - c0) * 1e-3
         ddq = model.forward_dynamics(q, dq, tau)
         q = q + DT * dq + 0.5 * DT**2 * ddq
         dq = dq + DT * ddq
     s = stats(total)
     b50 = float(np.median(base))
-    return {**s, "base_p50": b50, "x_base": s["p50"] / b50, "cycles": cycles}
+    return {**s, "base_p50": b50, "x_base": s["p50"] / b50, "cpu": stats(cpu), "cycles": cycles}
 
 
 def floor_check(robot: Path, q0: np.ndarray, samples: int = 20) -> dict[str, float]:
@@ -503,6 +514,35 @@ def bus(seconds: float) -> dict[str, Any]:
         return {"error": f"{type(exc).__name__}: {exc}"}
 
 
+def paired_rounds(py: Path | None, rounds: int, cycles: int, warm: int, push: bool) -> dict[str, Any]:
+    """The two ratio checks measured side by side, round after round (the load drifts slowly).
+
+    Each round runs the floor, augmented + SJS (2 tasks, 9 rows), TSID and DCTS (2 tasks, 7 rows)
+    one after the other on the iiwa; per round the p50 ratios augmented / floor and DCTS / TSID
+    (wall and CPU time); the result is the median over the rounds and their range.
+    """
+    per: dict[str, list[float]] = {
+        k: [] for k in ("aug_floor", "aug_floor_cpu", "dcts_tsid", "dcts_tsid_cpu")
+    }
+    for _ in range(rounds):
+        fl = floor_loop(IIWA, Q0_IIWA, cycles, warm)
+        model, tasks, _, solver = build_case(IIWA, Q0_IIWA, 2, 2, "augmented")
+        aug = closed_loop(model, solver, tasks, Q0_IIWA, cycles, warm, push)
+        tr = tsid_loop(py, IIWA, Q0_IIWA, cycles, warm)
+        model, tasks, _, solver = build_case(IIWA, Q0_IIWA, 2, 0, "dcts")
+        dc = closed_loop(model, solver, tasks, Q0_IIWA, cycles, warm, push)
+        per["aug_floor"].append(aug["p50"] / fl["p50"])
+        per["aug_floor_cpu"].append(aug["cpu"]["p50"] / fl["cpu"]["p50"])
+        if "p50" in tr:
+            per["dcts_tsid"].append(dc["p50"] / tr["p50"])
+            per["dcts_tsid_cpu"].append(dc["cpu"]["p50"] / tr["cpu"]["p50"])
+    out: dict[str, Any] = {"rounds": rounds, "cycles": cycles, "per_round": per}
+    for k, v in per.items():
+        out[k] = float(np.median(v)) if v else math.nan
+        out[k + "_range"] = [float(min(v)), float(max(v))] if v else []
+    return out
+
+
 # ----------------------------------------------------------------------------- report
 
 
@@ -526,6 +566,7 @@ def plot(res: dict[str, Any], out: Path) -> list[str]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
 
     files = []
     colors = dict(zip(SOLVERS, plt.rcParams["axes.prop_cycle"].by_key()["color"], strict=False))
@@ -550,11 +591,12 @@ def plot(res: dict[str, Any], out: Path) -> list[str]:
             ax.set_xscale("log")
             ax.set_yscale("log")
             ax.set_xticks(ns, [str(n) for n in ns])
+            ax.xaxis.set_minor_formatter(NullFormatter())
             ax.set_xlabel("joints n (synthetic serial chain)")
             ax.set_ylabel(f"{key} per cycle, model update + solve [µs]")
             ax.set_title(f"cost vs DOF ({key}; 2 tasks, n + 2 rows)")
             ax.grid(True, which="both", alpha=0.3)
-        axes[0].legend(fontsize=7)
+        axes[0].legend(fontsize=7, loc="upper left")
         fig.suptitle(
             f"load average {res['load_start']['loadavg'][0]:.1f} on {res['load_start']['cpus']} CPUs",
             fontsize=8,
@@ -574,20 +616,23 @@ def plot(res: dict[str, Any], out: Path) -> list[str]:
                 if pts:
                     ax.plot(*zip(*pts, strict=True), "o-", color=colors[kind], label=LABELS[kind])
             fl = res.get("floor", {}).get("p50")
-            if fl and nt == 2:
-                ax.axhline(fl, color="k", ls="--", label="numpy-OSC floor (no rows)")
+            if fl:
+                ax.axhline(fl, color="k", ls="--", label="numpy-OSC floor (2 tasks, no rows)")
             ts = res.get("tsid", {}).get("p50")
-            if ts and nt == 2:
-                ax.plot([7], [ts], "ks", label="TSID (7 joint rows + torque)")
+            if ts:
+                ax.plot([7], [ts], "ks", label="TSID (2 tasks, 7 joint rows + torque)")
             rows = sorted({r["rows"] for r in grid})
+            ax.set_xscale("log")
             ax.set_xticks(rows, [str(r) for r in rows])
+            ax.xaxis.set_minor_formatter(NullFormatter())
             ax.set_yscale("log")
             ax.set_xlabel("constraint rows (7 joint + Cartesian)")
             ax.set_ylabel("p50 per cycle [µs]")
             ax.set_title(f"iiwa 14, {nt} task{'s' if nt > 1 else ''}")
             ax.grid(True, which="both", alpha=0.3)
-        axes[0][0].legend(fontsize=7)
-        fig.tight_layout()
+        handles, labels = axes[0][-1].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="center right", fontsize=7)
+        fig.tight_layout(rect=(0.0, 0.0, 0.83, 1.0))
         path = out / "scaling_rows.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
@@ -610,10 +655,15 @@ def main() -> int:
     ap.add_argument("--solvers", default=",".join(SOLVERS), help="comma-separated solver kinds")
     ap.add_argument("--cpu", type=int, default=None, help="pin this process to a CPU")
     ap.add_argument("--push", action="store_true", help="a person pushes for 0.3 s every second (not TSID)")
-    ap.add_argument("--skip", default="", help="comma-separated parts to skip: grid,dof,tsid,geometry,bus")
+    ap.add_argument(
+        "--skip", default="", help="comma-separated parts to skip: grid,dof,tsid,pairs,geometry,bus"
+    )
     ap.add_argument("--tsid-python", default=None, help="python of TSID's venv (default /tmp/tsid-venv)")
     ap.add_argument(
         "--bus-seconds", type=float, default=None, help="seconds per bus floor (default 10, quick 3)"
+    )
+    ap.add_argument(
+        "--rounds", type=int, default=None, help="paired rounds of the ratio checks (default 5, quick 3)"
     )
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "bench_suite")
     args = ap.parse_args()
@@ -627,6 +677,7 @@ def main() -> int:
     if unknown:
         raise SystemExit(f"--solvers: unknown {sorted(unknown)}; expected some of {list(SOLVERS)}")
     skip = {s for s in args.skip.split(",") if s}
+    rounds = args.rounds or (3 if quick else 5)
     task_set = (2,) if quick else (1, 2, 3)
     row_set = (7, 9, 30) if quick else (7, 9, 14, 30)
     dof_set = (7, 14) if quick else (7, 14, 28)
@@ -642,6 +693,7 @@ def main() -> int:
             "cpu": args.cpu,
             "push": args.push,
             "solvers": solvers,
+            "rounds": rounds,
             "tasks": task_set,
             "rows": row_set,
             "dof": dof_set,
@@ -665,25 +717,34 @@ def main() -> int:
     res["floor"] = floor_loop(IIWA, Q0_IIWA, cycles, warm)
     res["tsid"] = {"error": "skipped"} if "tsid" in skip else tsid_loop(py_tsid, IIWA, Q0_IIWA, cycles, warm)
     f, ts = res["floor"], res["tsid"]
-    md("| peer | p50 [µs] | p99 [µs] | max [µs] | ×base | note |")
-    md("|---|---|---|---|---|---|")
+    md("| peer | p50 [µs] | p99 [µs] | max [µs] | CPU p50 [µs] | CPU p99 [µs] | note |")
+    md("|---|---|---|---|---|---|---|")
     md(
-        f"| numpy-OSC floor (pinocchio terms + numpy, no rows) | {fmt(f['p50'], 1)} | {fmt(f['p99'], 1)} | "
-        f"{fmt(f['max'])} | {fmt(f['x_base'], 1)} | "
-        f"τ = RNEA(J̄ a + N q̈₀) within {check['tau_vs_rnea_Nm']:.1e} Nm; "
+        f"| numpy-OSC floor (pinocchio terms + numpy, no rows) | {fmt(f['p50'], 1)} | {fmt(f['p99'], 1)} "
+        f"| {fmt(f['max'])} | {fmt(f['cpu']['p50'], 1)} | {fmt(f['cpu']['p99'], 1)} "
+        f"| ×base {fmt(f['x_base'], 1)}; τ = RNEA(J̄ a + N q̈₀) within {check['tau_vs_rnea_Nm']:.1e} Nm; "
         f"tcp acceleration = augmented projector's within {check['task_vs_augmented_m_s2']:.1e} m/s² |"
     )
     if "error" in ts:
-        md(f"| TSID | – | – | – | – | not run: {ts['error']} |")
+        md(f"| TSID | – | – | – | – | – | not run: {ts['error']} |")
     else:
         md(
-            f"| TSID {ts['tsid']} (pinocchio {ts['pinocchio']}, eiquadprog) | {fmt(ts['p50'], 1)} | "
-            f"{fmt(ts['p99'], 1)} | {fmt(ts['max'])} | – | "
-            f"{ts['n_var']} variables, {ts['n_in']} inequalities; "
+            f"| TSID {ts['tsid']} (pinocchio {ts['pinocchio']}, eiquadprog) | {fmt(ts['p50'], 1)} "
+            f"| {fmt(ts['p99'], 1)} | {fmt(ts['max'])} | {fmt(ts['cpu']['p50'], 1)} "
+            f"| {fmt(ts['cpu']['p99'], 1)} | {ts['n_var']} variables, {ts['n_in']} inequalities; "
             f"problem data p50 {fmt(ts['data']['p50'], 1)}, solve p50 {fmt(ts['solve']['p50'], 1)}; "
             f"failed cycles {ts['failures']}; tracking error p50 {1e3 * ts['tracking_error_p50_m']:.2f} mm |"
         )
     md()
+    f_cpu = f["cpu"]["p50"]
+    ts_cpu = ts["cpu"]["p50"] if "cpu" in ts else math.nan
+
+    def ratios(r: dict[str, Any], fl: dict[str, Any], tr: dict[str, Any]) -> None:
+        """Wall and CPU-time p50 ratios of a run to the floor and to TSID of the same robot."""
+        r["x_floor"] = r["p50"] / fl["p50"]
+        r["x_floor_cpu"] = r["cpu"]["p50"] / fl["cpu"]["p50"]
+        r["x_tsid"] = r["p50"] / tr["p50"] if "p50" in tr else math.nan
+        r["x_tsid_cpu"] = r["cpu"]["p50"] / tr["cpu"]["p50"] if "cpu" in tr else math.nan
 
     # the grid
     grid: list[dict[str, Any]] = []
@@ -691,28 +752,31 @@ def main() -> int:
         md("## Per-cycle compute on the iiwa 14 (closed loop, model update + solve)")
         md()
         md(
-            "| solver | tasks | rows | p50 [µs] | p99 [µs] | max [µs] | ×base | ×floor | ×TSID "
-            "| model p50 [µs] "
+            f"Ratios: ×base = wall p50 / interleaved baseline p50; ×floor and ×TSID on the CPU-time p50 "
+            f"(floor {fmt(f_cpu, 1)} µs, TSID {fmt(ts_cpu, 1)} µs), wall-time ratios in the JSON."
+        )
+        md()
+        md(
+            "| solver | tasks | rows | p50 [µs] | p99 [µs] | max [µs] | CPU p50 [µs] | CPU p99 [µs] | ×base "
+            "| ×floor | ×TSID | model p50 [µs] "
             "| active rows (mean) | cycles with active rows | cycles with s < 1 | stops | failed |"
         )
-        md("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+        md("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
         for nt in task_set:
             for rows in row_set:
                 for kind in solvers:
                     model, tasks, _, solver = build_case(IIWA, Q0_IIWA, nt, rows - 7, kind)
                     r = closed_loop(model, solver, tasks, Q0_IIWA, cycles, warm, args.push)
                     r.update(solver=kind, tasks=nt, rows=rows, task_rows=sum(t.dim for t in tasks))
-                    r["x_floor"] = r["p50"] / f["p50"]
-                    r["x_tsid"] = r["p50"] / ts["p50"] if "p50" in ts else math.nan
+                    ratios(r, f, ts)
                     grid.append(r)
                     md(
                         f"| {LABELS[kind]} | {nt} | {rows} | {fmt(r['p50'])} | {fmt(r['p99'])} "
-                        f"| {fmt(r['max'])} "
-                        f"| {fmt(r['x_base'])} | {fmt(r['x_floor'], 1)} | {fmt(r['x_tsid'], 1)} "
+                        f"| {fmt(r['max'])} | {fmt(r['cpu']['p50'])} | {fmt(r['cpu']['p99'])} "
+                        f"| {fmt(r['x_base'])} | {fmt(r['x_floor_cpu'], 1)} | {fmt(r['x_tsid_cpu'], 1)} "
                         f"| {fmt(r['update']['p50'], 1)} | {fmt(r['active_rows_mean'], 2)} "
                         f"| {100 * r['active_cycles']:.0f} % | {100 * r['scaled_cycles']:.0f} % "
-                        f"| {r['stops']} "
-                        f"| {r['failures']} |"
+                        f"| {r['stops']} | {r['failures']} |"
                     )
         md()
     res["grid"] = grid
@@ -737,18 +801,15 @@ def main() -> int:
                 for kind in solvers:
                     model, tasks, _, solver = build_case(robot, q0, 2, 2, kind)
                     r = closed_loop(model, solver, tasks, q0, cycles, warm, args.push)
-                    r.update(
-                        solver=kind,
-                        nv=n,
-                        rows=n + 2,
-                        x_floor=r["p50"] / fl["p50"],
-                        x_tsid=r["p50"] / tr["p50"] if "p50" in tr else math.nan,
-                    )
+                    r.update(solver=kind, nv=n, rows=n + 2)
+                    ratios(r, fl, tr)
                     dof["runs"].append(r)
+        md("Per n: wall p50 / p99, CPU-time p50 [µs] (CPU p50 ×floor); growth of the CPU p50.")
+        md()
         md(
             "| solver | "
-            + " | ".join(f"n = {n}: p50 / p99 [µs] (×floor)" for n in dof_set)
-            + f" | growth p50 n = {dof_set[0]} → {dof_set[-1]} |"
+            + " | ".join(f"n = {n}" for n in dof_set)
+            + f" | growth n = {dof_set[0]} → {dof_set[-1]} |"
         )
         md("|---|" + "---|" * (len(dof_set) + 1))
 
@@ -758,25 +819,26 @@ def main() -> int:
             slope = math.log(vals[-1] / vals[0]) / math.log(dof_set[-1] / dof_set[0])
             return f"×{vals[-1] / vals[0]:.1f} (~n^{slope:.2f})"
 
+        def cell(r: dict[str, Any], with_floor: bool = True) -> str:
+            if "p50" not in r:
+                return "–"
+            text = f"{fmt(r['p50'])} / {fmt(r['p99'])}, CPU {fmt(r['cpu']['p50'], 1)}"
+            return text + (f" (×{fmt(r['x_floor_cpu'], 1)})" if with_floor else "")
+
         for kind in solvers:
             rs = [r for r in dof["runs"] if r["solver"] == kind]
             md(
                 f"| {LABELS[kind]} | "
-                + " | ".join(f"{fmt(r['p50'])} / {fmt(r['p99'])} (×{fmt(r['x_floor'], 1)})" for r in rs)
-                + f" | {growth([r['p50'] for r in rs])} |"
+                + " | ".join(cell(r) for r in rs)
+                + f" | {growth([r['cpu']['p50'] for r in rs])} |"
             )
-        md(
-            "| numpy-OSC floor | "
-            + " | ".join(f"{fmt(r['p50'], 1)} / {fmt(r['p99'], 1)}" for r in dof["floor"])
-            + f" | {growth([r['p50'] for r in dof['floor']])} |"
-        )
-        md(
-            "| TSID | "
-            + " | ".join(
-                f"{fmt(r['p50'], 1)} / {fmt(r['p99'], 1)}" if "p50" in r else "–" for r in dof["tsid"]
+        for name, label in (("floor", "numpy-OSC floor"), ("tsid", "TSID")):
+            rs = dof[name]
+            md(
+                f"| {label} | "
+                + " | ".join(cell(r, False) for r in rs)
+                + f" | {growth([r['cpu']['p50'] if 'cpu' in r else math.nan for r in rs])} |"
             )
-            + f" | {growth([r.get('p50', math.nan) for r in dof['tsid']])} |"
-        )
         md()
         res["dof"] = dof
 
@@ -818,43 +880,66 @@ def main() -> int:
     def pick(kind: str, nt: int, rows: int) -> dict[str, Any] | None:
         return next((r for r in grid if r["solver"] == kind and r["tasks"] == nt and r["rows"] == rows), None)
 
-    aug = pick("augmented", 2, 9)
-    if aug is not None:
+    pr: dict[str, Any] = {}
+    if "pairs" not in skip:
+        pr = paired_rounds(
+            None if "tsid" in skip else py_tsid, rounds, max(cycles // 2, 300), warm, args.push
+        )
+        res["paired"] = pr
+        md(
+            f"The two ratios are the medians of {rounds} paired rounds ({pr['cycles']} cycles each: floor, "
+            "augmented, TSID, DCTS one after the other; range in brackets)."
+        )
+        md()
+
+        def rng(key: str) -> str:
+            lo_hi = pr.get(key + "_range") or [math.nan, math.nan]
+            return f" [{lo_hi[0]:.2f}-{lo_hi[1]:.2f}]"
+
         checks.append(
             {
                 "check": "augmented + SJS (2 tasks, 7 joint + 2 Cartesian rows) / numpy-OSC floor, p50",
-                "value": aug["x_floor"],
+                "wall": pr["aug_floor"],
+                "cpu": pr["aug_floor_cpu"],
                 "target": 2.0,
+                "op": "≤",
+                "note": rng("aug_floor") + " /" + rng("aug_floor_cpu"),
             }
         )
-    dc = pick("dcts", 2, 7)
-    if dc is not None and math.isfinite(dc["x_tsid"]):
-        checks.append(
-            {
-                "check": "DCTS / TSID on the equivalent problem (2 tasks, 7 joint rows, torque bounds), p50",
-                "value": dc["x_tsid"],
-                "target": 10.0,
-            }
-        )
+        if math.isfinite(pr["dcts_tsid"]):
+            checks.append(
+                {
+                    "check": "DCTS / TSID, equivalent problem (2 tasks, 7 joint rows, torque bounds), p50",
+                    "wall": pr["dcts_tsid"],
+                    "cpu": pr["dcts_tsid_cpu"],
+                    "target": 10.0,
+                    "op": "≤",
+                    "note": rng("dcts_tsid") + " /" + rng("dcts_tsid_cpu"),
+                }
+            )
     for kind in solvers:
         r9 = pick(kind, 2, 9)
         if r9 is not None:
             checks.append(
                 {
                     "check": f"{LABELS[kind]} p99 [µs], 7 DOF, 2 tasks, 9 rows",
-                    "value": r9["p99"],
+                    "wall": r9["p99"],
+                    "cpu": r9["cpu"]["p99"],
                     "target": 300.0,
+                    "op": "<",
+                    "note": "",
                 }
             )
-    md("| check | measured | target | met |")
-    md("|---|---|---|---|")
+    md("| check | wall time | CPU time | target | met (wall / CPU) |")
+    md("|---|---|---|---|---|")
     for c in checks:
-        c["met"] = (
-            bool(c["value"] <= c["target"]) if "µs" not in c["check"] else bool(c["value"] < c["target"])
-        )
+        met = [
+            bool(c[k] <= c["target"]) if c["op"] == "≤" else bool(c[k] < c["target"]) for k in ("wall", "cpu")
+        ]
+        c["met_wall"], c["met_cpu"] = met
         md(
-            f"| {c['check']} | {c['value']:.2f} | {'<' if 'µs' in c['check'] else '≤'} {c['target']:g} "
-            f"| {'yes' if c['met'] else 'no'} |"
+            f"| {c['check']} | {c['wall']:.2f} | {c['cpu']:.2f} | {c['op']} {c['target']:g} "
+            f"| {'yes' if met[0] else 'no'} / {'yes' if met[1] else 'no'}{c['note']} |"
         )
     res["checks"] = checks
     res["load_end"] = load_now()

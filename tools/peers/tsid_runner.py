@@ -11,8 +11,9 @@ a hard constraint) and torque bounds (``TaskActuationBounds``, a hard constraint
 
 Timed per cycle (``total``): setting the reference sample, ``computeProblemData`` (TSID's model
 update and the tasks), ``solve`` and ``getActuatorForces``; ``data`` and ``solve`` are the two
-parts. The state is integrated with pinocchio's ABA (semi-implicit Euler, not timed), with the
-same periodic push as the suite when ``push`` is set.
+parts; ``cpu`` is the thread's CPU time of the same span (``time.thread_time_ns``, not
+stretched by preemption on a loaded machine). The state is integrated with pinocchio's ABA
+(semi-implicit Euler, not timed), with the same periodic push as the suite when ``push`` is set.
 
     <tsid-venv>/bin/python tools/peers/tsid_runner.py '{"urdf": "...", "q0": [...], ...}'
 """
@@ -84,10 +85,10 @@ def run(cfg: dict[str, Any]) -> dict[str, Any]:
     rng = np.random.default_rng(int(cfg.get("seed", 0)))
     tau_ext = np.zeros(n)
     warm, cycles = int(cfg["warm"]), int(cfg["cycles"])
-    tot, t_data, t_solve = np.zeros(cycles), np.zeros(cycles), np.zeros(cycles)
+    tot, t_data, t_solve, t_cpu = np.zeros(cycles), np.zeros(cycles), np.zeros(cycles), np.zeros(cycles)
     failures = 0
     err = np.zeros(cycles)
-    clock = time.perf_counter_ns
+    clock, cpu = time.perf_counter_ns, time.thread_time_ns
     for k in range(warm + cycles):
         t = k * dt
         if cfg["push"] and k % 1000 == 0:
@@ -95,6 +96,7 @@ def run(cfg: dict[str, Any]) -> dict[str, Any]:
         if k % 1000 == 300:
             tau_ext = np.zeros(n)
         c, s = math.cos(w * t), math.sin(w * t)
+        c0 = cpu()
         t0 = clock()
         # The reference keeps the frame's orientation of the last update (TSID's SE3 error is a
         # log6, whose translation part is the position error only without a rotation error); the
@@ -113,6 +115,7 @@ def run(cfg: dict[str, Any]) -> dict[str, Any]:
         sol = qp.solve(hqp)
         tau = form.getActuatorForces(sol)
         t2 = clock()
+        c2 = cpu()
         if sol.status != 0:
             failures += 1
             tau = pin.rnea(model, scratch, q, dq, -10.0 * dq)
@@ -122,6 +125,7 @@ def run(cfg: dict[str, Any]) -> dict[str, Any]:
         if k >= warm:
             i = k - warm
             tot[i], t_data[i], t_solve[i] = (t2 - t0) * 1e-3, (t1 - t0) * 1e-3, (t2 - t1) * 1e-3
+            t_cpu[i] = (c2 - c0) * 1e-3
             err[i] = float(np.linalg.norm(ee.position_error[:3]))
 
     def st(x: np.ndarray) -> dict[str, float]:
@@ -135,6 +139,7 @@ def run(cfg: dict[str, Any]) -> dict[str, Any]:
         "n_eq": int(form.nEq),
         "n_in": int(form.nIn),
         "total": st(tot),
+        "cpu": st(t_cpu),
         "data": st(t_data),
         "solve": st(t_solve),
         "failures": failures,
