@@ -609,7 +609,8 @@ def plot(res: dict[str, Any], out: Path) -> list[str]:
     grid = res.get("grid", [])
     if grid:
         tasks = sorted({r["tasks"] for r in grid})
-        fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks) + 1, 4.2), squeeze=False)
+        width = 4.2 * len(tasks) + 2.8
+        fig, axes = plt.subplots(1, len(tasks), figsize=(width, 4.2), squeeze=False)
         for ax, nt in zip(axes[0], tasks, strict=True):
             for kind in SOLVERS:
                 pts = sorted((r["rows"], r["p50"]) for r in grid if r["solver"] == kind and r["tasks"] == nt)
@@ -632,7 +633,7 @@ def plot(res: dict[str, Any], out: Path) -> list[str]:
             ax.grid(True, which="both", alpha=0.3)
         handles, labels = axes[0][-1].get_legend_handles_labels()
         fig.legend(handles, labels, loc="center right", fontsize=7)
-        fig.tight_layout(rect=(0.0, 0.0, 0.83, 1.0))
+        fig.tight_layout(rect=(0.0, 0.0, 1.0 - 2.7 / width, 1.0))
         path = out / "scaling_rows.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
@@ -666,7 +667,14 @@ def main() -> int:
         "--rounds", type=int, default=None, help="paired rounds of the ratio checks (default 5, quick 3)"
     )
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "bench_suite")
+    ap.add_argument(
+        "--plot-only", type=Path, default=None, help="redraw the plots of a suite.json into --out"
+    )
     args = ap.parse_args()
+    if args.plot_only is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        print("\n".join(plot(json.loads(args.plot_only.read_text()), args.out)))
+        return 0
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
     quick = args.quick
