@@ -568,19 +568,19 @@ class MonitorNode:
         if g is not None:
             rs.col("joints/tau_total").add(t, d.tau + g)
         rs.col("energy/nullspace_kinetic").add(t, e_null)
-        for i, name in enumerate(rs.task_names[:d.waypoint.size]):
-            if d.waypoint[i] >= 0.0:
-                rs.col(f"waypoints/{name}").add(t, float(d.waypoint[i]))
-            if d.mode[i] >= 0.0:
-                rs.col(f"timc_mode/{name}").add(t, float(d.mode[i]))
-        if commanding:
+        if commanding:  # the task state is the solver's of this cycle only while commanding
+            if d.scaling.size:
+                rs.col("solver/scaling").add(t, d.scaling)
+            if d.task_error.size:
+                rs.col("tasks/error").add(t, d.task_error)
+            for i, name in enumerate(rs.task_names[:d.waypoint.size]):
+                if d.waypoint[i] >= 0.0:
+                    rs.col(f"waypoints/{name}").add(t, float(d.waypoint[i]))
+                if d.mode[i] >= 0.0:
+                    rs.col(f"timc_mode/{name}").add(t, float(d.mode[i]))
             self.log_targets(rs, t, d)
-        if d.scaling.size:
-            rs.col("solver/scaling").add(t, d.scaling)
         rs.col("solver/active_rows").add(t, float(d.active.sum()))
         rs.col("solver/iterations").add(t, float(d.iterations))
-        if d.task_error.size:
-            rs.col("tasks/error").add(t, d.task_error)
         for name, first, rows in rs.constraint_rows:
             if first + rows <= d.active.size:
                 rs.col(f"constraints/active/{name}").add(t, float(d.active[first:first + rows].sum()))
