@@ -62,6 +62,7 @@ from service.config.base import StrictModel
 from service.constraints.base import Constraint
 from service.errors import ConfigError, SolverError
 from service.model.snapshot import FloatArray, ModelSnapshot
+from service.solvers import _lapack as lapack
 from service.solvers.qp_common import (
     AugmentedProjectors,
     DenseQP,
@@ -111,6 +112,15 @@ class DCTSConfig(QPOptions):
             limit may need ``s < 0``, a deceleration of the task).
         rank_threshold: Eigenvalues of ``Λ̂ᵢ⁻¹`` at or below it count as lost directions
             [1/kg, 1/(kg m²)].
+        fold_dependent_rows: Turn a constraint row that is a combination of the task rows (a
+            limit on a task's own coordinates, e.g. a wall on the tcp under a tcp position task)
+            into the bound on the scaling factor it is, ``lo <= βᵀ s + γ <= hi``, and tighten the
+            box of ``s`` with it instead of passing the row. Mathematically the same problem;
+            the row and ``s <= 1`` would otherwise be dependent through the task equalities, a
+            degenerate active set near ``s = 1`` that ProxSuite cannot resolve to its tolerance
+            when the two bounds are closer than about 1e-5 relative (docs/dcts.md §11).
+        dependent_row_tolerance: A row counts as a combination of the task rows when its
+            distance to their span is at most this fraction of its norm.
         singularity: Smooth inversion of the projected inertia for IWIS tasks (eq. 2.36-2.38).
         qp: ProxSuite settings; the default absolute tolerance is 1e-10 here, for the torque to
             match the projector solution to better than 1e-6 despite ``γ``, and at most 40
@@ -126,6 +136,8 @@ class DCTSConfig(QPOptions):
     scaling_ratio: float = Field(default=10.0, gt=1.0)
     scaling_min: float | None = None
     rank_threshold: float = Field(default=1e-3, gt=0.0)
+    fold_dependent_rows: bool = True
+    dependent_row_tolerance: float = Field(default=1e-9, gt=0.0)
     singularity: SingularityConfig = Field(default_factory=SingularityConfig)
     qp: ProxQPSettings = Field(default_factory=lambda: ProxQPSettings(eps_abs=1e-10, max_iter=40))
     relaxed: RelaxedConfig = Field(default_factory=lambda: RelaxedConfig())
@@ -212,6 +224,22 @@ class DCTSSolver(QPSolverBase):
         qp = self.qp
         # Constant parts: the s rows of the inequalities and the s block of the objective.
         s_lo = -math.inf if cfg.scaling_min is None else cfg.scaling_min
+        self._s_lo = s_lo
+        self._s_l = qp.l[n + m :]  # views: the box of s (tightened by folded rows)
+        self._s_u = qp.u[n + m :]
+        # Folding constraint rows that are combinations of the task rows into the box of s.
+        me = self.m_eq
+        self._fold = cfg.fold_dependent_rows and m > 0 and 0 < me <= n
+        self._K = np.zeros((me, me))
+        self._AC = np.zeros((me, m))
+        self._coef = np.zeros((me, m))
+        self._perp = np.zeros((m, n))
+        self._perp2 = np.zeros(m)
+        self._cn2 = np.zeros(m)
+        self._beta = np.zeros((m, p))
+        self._gamma = np.zeros(m)
+        self.folded = np.zeros(m, dtype=bool)
+        """Per constraint row, True when the last cycle passed it as a bound on ``s``."""
         for j in range(p):
             qp.C[n + m + j, n + j] = 1.0
             qp.l[n + m + j] = s_lo
@@ -281,6 +309,8 @@ class DCTSSolver(QPSolverBase):
             np.multiply(snap.M, 2.0 * gam, out=Hq)
             np.multiply(snap.nu, 2.0 * gam, out=gq)
         self._fill_inequalities(qp, None, snap.M)
+        if self._fold:
+            self._fold_dependent_rows()
         diag = self.result.diag
         self.relaxed_active = False
         try:
@@ -299,6 +329,72 @@ class DCTSSolver(QPSolverBase):
         for j, i in enumerate(self.op):
             sc[i] = x[n + j]
         return x[:n]
+
+    def _fold_dependent_rows(self) -> None:
+        """Pass constraint rows that are combinations of the task rows as bounds on ``s``.
+
+        With the task equalities ``A_q q̈_τ + A_s s = b`` (``A_q`` of full row rank), a row
+        ``c = A_qᵀ a`` gives ``cᵀ q̈_τ = aᵀ b - (A_sᵀ a)ᵀ s =: γ + βᵀ s``. When ``β`` has one
+        non-zero entry ``βⱼ`` the row ``lo <= cᵀ q̈_τ <= hi`` is the bound
+        ``(lo - γ)/βⱼ <= sⱼ <= (hi - γ)/βⱼ`` (swapped for ``βⱼ < 0``): it tightens the box of
+        ``sⱼ`` and the row is passed as inactive (±inf). With ``β = 0`` a satisfied row is dropped.
+        Other rows, a row whose bound would empty the box, and cycles with a lost task direction
+        (``A_q`` rank deficient) are left as they are. The problem is unchanged; the rows'
+        activity is still reported from ``J_c q̈_τ`` (`_mark_active`).
+        """
+        n, m = self.nv, self.rows.m
+        qp = self.qp
+        s_l, s_u = self._s_l, self._s_u
+        s_l[:] = self._s_lo
+        s_u[:] = 1.0
+        self.folded[:] = False
+        if self.rank_loss:
+            return
+        Aq = qp.A[:, :n]
+        Cr = self.rows.J
+        np.dot(Aq, Aq.T, out=self._K)
+        Kinv = lapack.inv(self._K)
+        np.dot(Aq, Cr.T, out=self._AC)
+        np.dot(Kinv, self._AC, out=self._coef)  # a of every row, column-wise
+        np.dot(self._coef.T, Aq, out=self._perp)
+        self._perp -= Cr
+        np.einsum("ij,ij->i", self._perp, self._perp, out=self._perp2)
+        np.einsum("ij,ij->i", Cr, Cr, out=self._cn2)
+        tol = self.config.dependent_row_tolerance
+        self._cn2 *= tol * tol
+        lo, hi = qp.l[n : n + m], qp.u[n : n + m]
+        # Rows with a finite bound only (an inactive row needs nothing).
+        cand = np.flatnonzero((self._perp2 <= self._cn2) & (np.isfinite(lo) | np.isfinite(hi)))
+        if not cand.size or not math.isfinite(float(Kinv[0, 0])):
+            return
+        np.dot(self._coef.T, qp.A[:, n:], out=self._beta)
+        np.negative(self._beta, out=self._beta)
+        np.dot(self._coef.T, qp.b, out=self._gamma)
+        for r in cand.tolist():
+            beta = self._beta[r]
+            big = float(np.abs(beta).max())
+            g = float(self._gamma[r])
+            rlo, rhi = float(lo[r]), float(hi[r])
+            if big <= 1e-12 * math.sqrt(float(self._cn2[r])) / tol:
+                # cᵀ q̈_τ = γ for every s: drop the row if γ meets it, else leave it to fail.
+                if rlo - 1e-12 <= g <= rhi + 1e-12:
+                    lo[r], hi[r] = -math.inf, math.inf
+                    self.folded[r] = True
+                continue
+            nz = np.flatnonzero(np.abs(beta) > 1e-12 * big)
+            if nz.size != 1:
+                continue
+            j = int(nz[0])
+            bj = float(beta[j])
+            a, b = (rlo - g) / bj, (rhi - g) / bj
+            if bj < 0.0:
+                a, b = b, a
+            new_l, new_u = max(float(s_l[j]), a), min(float(s_u[j]), b)
+            if new_l > new_u:
+                continue  # no s meets it: left in the QP, which then fails to the fallback
+            s_l[j], s_u[j] = new_l, new_u
+            lo[r], hi[r] = -math.inf, math.inf
+            self.folded[r] = True
 
     def _solve_relaxed(self, snap: ModelSnapshot, rq: DenseQP, reason: str) -> FloatArray:
         """The cycle's tasks as priority-weighted least squares under the same limits.

@@ -69,6 +69,15 @@ class ProxQPSettings(StrictModel):
         eps_infeasible: Tolerance of ProxSuite's primal and dual infeasibility certificates. Its
             default (1e-4) reported feasible DCTS problems with large multipliers infeasible; an
             infeasible problem that is not certified ends at ``max_iter``.
+        recheck_infeasible: Do not take ProxSuite's "primal infeasible" verdict as final: solve
+            such a problem once more from a cold start with the certificate test off, and call it
+            infeasible only when that solve fails too (at ``max_iter``). ProxSuite 0.8.0's dense
+            test evaluates the bound term of the certificate as ``uᵀ[dz]₊ - lᵀ min(dz, 0)``
+            instead of ``uᵀ[dz]₊ + lᵀ min(dz, 0)`` (it certifies the box ``[-l, u]``): a
+            multiplier step that moves weight between two rows that are dependent modulo the
+            equalities (``Aᵀdy + Cᵀdz = 0`` exactly) and lowers a row with an infinite (or
+            negative) lower bound passes as a certificate of a feasible problem
+            (``docs/dcts.md`` §11).
         rho: ProxSuite's proximal parameter (its default 1e-6 exceeds the smallest curvature of
             the scaled DCTS objective and made warm-started solves wander: up to hundreds of
             iterations and a false infeasibility verdict in a 2 s run; 1e-10: at most 9).
@@ -85,6 +94,7 @@ class ProxQPSettings(StrictModel):
     rho: float = Field(default=1e-10, gt=0.0)
     warm_start: bool = True
     cold_retry: bool = True
+    recheck_infeasible: bool = True
 
 
 class QPOptions(StrictModel):
@@ -225,6 +235,10 @@ except (ImportError, AttributeError, TypeError, ValueError):  # pragma: no cover
 
 
 _STATUS_OK = proxqp.QPSolverOutput.PROXQP_SOLVED
+_STATUS_PRIMAL_INFEASIBLE = proxqp.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE
+_NO_CERTIFICATE = -1.0
+"""``eps_primal_inf`` that turns ProxSuite's primal certificate test off (its threshold
+``eps · max(‖dy‖, ‖dz‖)`` is then negative and ``‖Aᵀdy + Cᵀdz‖ <= threshold`` never holds)."""
 
 
 class DenseQP:
@@ -236,8 +250,10 @@ class DenseQP:
     needed; ``n_eq = 0`` takes a (0, n) ``A``); `solve` passes
     them to ProxSuite: ``init`` on the first call, ``update`` without a new preconditioner
     afterwards, then ``solve`` from the previous solution. A failed warm-started solve is repeated
-    once from a cold ``init`` (``cold_retry``); after a failure the results are cleared and the
-    next call initialises cold (a warm start from an infeasible result fails).
+    once from a cold ``init`` (``cold_retry``); a "primal infeasible" verdict is rechecked by a
+    cold solve without ProxSuite's certificate test (``recheck_infeasible``: that test is wrong
+    for lower bounds in ProxSuite 0.8.0 and declares degenerate feasible problems infeasible);
+    after a failure the results are cleared and the next call initialises cold.
 
     Args:
         n: Number of variables.
@@ -251,6 +267,10 @@ class DenseQP:
         z: Inequality multipliers of the last successful solve, shape (n_in,).
         iterations: Iterations of the last solve (of the retry, if there was one).
         solve_us: Wall time of the last ``update`` + ``solve`` [µs].
+        retries: Cold retries so far (after a failed warm-started solve or an infeasibility
+            verdict).
+        rechecks: Infeasibility verdicts rechecked so far; ``false_verdicts`` of them were
+            solved by the recheck (ProxSuite's certificate was wrong).
     """
 
     def __init__(self, n: int, n_eq: int, n_in: int, settings: ProxQPSettings, name: str) -> None:
@@ -275,6 +295,8 @@ class DenseQP:
         s.max_iter = settings.max_iter
         s.max_iter_in = settings.max_iter_in
         s.eps_primal_inf = settings.eps_infeasible
+        self._eps_primal_inf = settings.eps_infeasible
+        self._certificate = True
         s.eps_dual_inf = settings.eps_infeasible
         s.default_rho = settings.rho
         s.verbose = False
@@ -285,15 +307,20 @@ class DenseQP:
         )
         self._fresh = True
         self._cold_retry = settings.cold_retry
+        self._recheck = settings.recheck_infeasible
         self.retries = 0
-        """Cold retries so far (each after a failed warm-started solve)."""
+        self.rechecks = 0
+        self.false_verdicts = 0
 
     def reset(self) -> None:
         """Forget the warm start: the next `solve` initialises the solver again."""
         self._fresh = True
 
-    def _run(self, cold: bool) -> None:
+    def _run(self, cold: bool, certificate: bool = True) -> None:
         qp = self._qp
+        if certificate != self._certificate:
+            qp.settings.eps_primal_inf = self._eps_primal_inf if certificate else _NO_CERTIFICATE
+            self._certificate = certificate
         if cold:
             # A warm start from a failed (e.g. infeasible) result makes ProxSuite report the next,
             # feasible problem infeasible as well: clear the results before initialising again.
@@ -322,18 +349,38 @@ class DenseQP:
         res = qp.results
         info = res.info
         status = info.status
-        if status != _STATUS_OK and not cold and self._cold_retry:
-            self.retries += 1
-            self._run(True)
-            res = qp.results
-            info = res.info
-            status = info.status
+        verdict = status
+        if status != _STATUS_OK:
+            recheck = status == _STATUS_PRIMAL_INFEASIBLE and self._recheck
+            if not recheck and not cold and self._cold_retry:
+                self.retries += 1
+                self._run(True)
+                res = qp.results
+                info = res.info
+                status = info.status
+            if status == _STATUS_PRIMAL_INFEASIBLE and self._recheck:
+                # ProxSuite's certificate can be false (see ProxQPSettings.recheck_infeasible):
+                # without it a feasible problem converges, an infeasible one ends at max_iter.
+                self.retries += 1
+                self.rechecks += 1
+                verdict = status
+                self._run(True, certificate=False)
+                res = qp.results
+                info = res.info
+                status = info.status
+                if status == _STATUS_OK:
+                    self.false_verdicts += 1
         self.solve_us = (time.perf_counter() - start) * 1e6
         self.iterations = int(info.iter)
         if status != _STATUS_OK:
             self._fresh = True
+            how = (
+                f"{verdict.name}, then {status.name} without the certificate"
+                if verdict != status
+                else status.name
+            )
             raise SolverError(
-                f"{self.name}: QP not solved ({status.name}) after {self.iterations} iterations, "
+                f"{self.name}: QP not solved ({how}) after {self.iterations} iterations, "
                 f"primal residual {info.pri_res:.3g}, dual residual {info.dua_res:.3g}"
             )
         x = self.x

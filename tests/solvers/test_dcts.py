@@ -320,26 +320,7 @@ def _angle(a: FloatArray, b: FloatArray) -> float:
     return float(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
-@pytest.mark.parametrize(
-    "bound",
-    [
-        2.0,
-        1.1,
-        pytest.param(
-            1.0 + 1e-3,
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="known: a limit along the task direction within 1 % of binding makes the exact "
-                "problem degenerate (the row is a combination of the task rows and s <= 1); ProxSuite "
-                "then reports it primal infeasible and the cycle takes the relaxed fallback "
-                "(s ≈ 0.996-0.999, limits kept)",
-            ),
-        ),
-        0.5,
-        0.0,
-        -0.4,
-    ],
-)
+@pytest.mark.parametrize("bound", [2.0, 1.1, 1.01, 1.001, 1.0 + 1e-6, 0.999, 0.5, 0.0, -0.4])
 def test_scaling_factor_follows_an_acceleration_limit_along_the_task(
     model: RobotModel, rng: np.random.Generator, bound: float
 ) -> None:
@@ -348,7 +329,12 @@ def test_scaling_factor_follows_an_acceleration_limit_along_the_task(
     limit leaves the task feasible (row inactive), ``0 < s < 1`` for a smaller bound, ``s = 0``
     (stop accelerating) and ``s < 0`` (decelerate: at acceleration level the scaled task turns
     round, thesis 6.1.1) when the limit demands it; in every case the real task acceleration is
-    ``s ẍ``, on the line of ``ẍ`` (angle 0, or π for ``s < 0``)."""
+    ``s ẍ``, on the line of ``ẍ`` (angle 0, or π for ``s < 0``).
+
+    Near ``bound = 1`` the row and ``s <= 1`` are dependent through the task rows (a degenerate
+    active set); ProxSuite 0.8.0 declares such feasible problems primal infeasible (a sign slip in
+    its certificate test) and the recheck in `DenseQP` must solve them exactly, without the
+    relaxed fallback."""
     task = FrameTask("position", "tcp", [0, 1, 2], 7)
     angles = []
     for _ in range(5):
@@ -378,3 +364,35 @@ def test_scaling_factor_follows_an_acceleration_limit_along_the_task(
             ref, _ = algorithm1(snap, [task])
             assert rel(res.tau, ref, snap) <= 1e-6
     print(f"bound {bound}: s = {min(1.0, bound)}, angles to ẍ [rad]: {np.round(angles, 9).tolist()}")
+
+
+@pytest.mark.parametrize("fold", [True, False])
+def test_limit_along_the_task_just_short_of_binding_is_solved_exactly(
+    model: RobotModel, rng: np.random.Generator, fold: bool
+) -> None:
+    """``bound = 1.001``: the row and ``s <= 1`` are dependent through the task rows. Folded into
+    the box of ``s`` (default) ProxSuite never sees the degenerate pair; unfolded, ProxSuite 0.8.0
+    reports the feasible problem primal infeasible and `DenseQP`'s recheck solves it. Either way
+    ``s = 1`` exactly and the torque is the projector's."""
+    task = FrameTask("position", "tcp", [0, 1, 2], 7)
+    rechecks = 0
+    for _ in range(5):
+        q, dq = random_state(model, rng)
+        snap = model.update(q, 0.2 * dq)
+        fs = snap.frame("tcp")
+        task.ddx = 4.0 * rng.normal(size=3)
+        norm = float(np.linalg.norm(task.ddx))
+        u = task.ddx / norm
+        box = FixedBox("along", (u @ fs.J[:3])[None, :], [-np.inf], [1.001 * norm - float(u @ fs.dJdq[:3])])
+        cfg = DCTSConfig(torque_max=300.0, fold_dependent_rows=fold)
+        solver = DCTSSolver(7, [task], [box], config=cfg)
+        res = solver.solve(snap, 0.0, DT, ZERO)
+        assert not solver.relaxed_active
+        assert bool(solver.folded[0]) == fold
+        assert res.diag.scaling[0] == pytest.approx(1.0, abs=1e-9)
+        assert not res.diag.active[0]
+        ref, _ = algorithm1(snap, [task])
+        assert rel(res.tau, ref, snap) <= 1e-6
+        rechecks += solver.qp.rechecks
+        assert solver.qp.rechecks == solver.qp.false_verdicts
+    print(f"fold {fold}: ProxSuite infeasibility verdicts rechecked and solved: {rechecks} of 5")

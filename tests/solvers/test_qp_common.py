@@ -217,3 +217,30 @@ def test_factory_builds_the_qp_solvers(
     q, dq = random_state(model, rng)
     res = solver.solve(model.update(q, dq), 0.0, 1e-3, np.zeros(7))
     assert np.isfinite(res.tau).all() and (np.abs(res.tau) <= 80.0 + 1e-6).all()
+
+
+def test_primal_infeasibility_verdict_on_a_feasible_degenerate_problem_is_rechecked() -> None:
+    # min ½x² - 2x s.t. x <= 1 and x <= 1 + 1e-5 (two nearly parallel rows, lower bounds -inf):
+    # feasible, x = 1. ProxSuite 0.8.0's certificate test evaluates the lower bounds with the
+    # wrong sign and declares it infeasible; the recheck without the test must solve it.
+    for gap in (1e-5, 1e-6):
+        qp = DenseQP(1, 0, 2, SETTINGS, "parallel")
+        qp.H[:] = 1.0
+        qp.g[:] = -2.0
+        qp.C[:] = 1.0
+        qp.u[:] = [1.0, 1.0 + gap]
+        np.testing.assert_allclose(qp.solve(), [1.0], atol=1e-9)
+        assert qp.rechecks == qp.false_verdicts  # every recheck of this feasible problem solved it
+        print(f"gap {gap}: rechecks {qp.rechecks}, iterations {qp.iterations}")
+
+
+def test_recheck_keeps_a_certified_infeasible_problem_infeasible() -> None:
+    qp = DenseQP(2, 1, 1, SETTINGS, "infeasible")
+    qp.H[:] = np.eye(2)
+    qp.A[0] = [1.0, 0.0]
+    qp.b[0] = 2.0
+    qp.C[0] = [1.0, 0.0]
+    qp.l[0], qp.u[0] = -1.0, 1.0
+    with pytest.raises(SolverError, match="not solved"):
+        qp.solve()
+    assert qp.false_verdicts == 0
