@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from test_monitor_scene import read_components
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -81,3 +82,47 @@ def test_demo_cell_full_run_yields_to_the_push(tmp_path):
     inproc = run_scenario_file(ROOT / "configs" / "scenarios" / "demo_posture_push.yaml", tmp_path / "inproc",
                                progress=False, figures=False)
     np.testing.assert_array_equal(np.load(inproc.series_path)["truth/q"], series["truth/q"])
+
+
+SESSION_DROP = "the session left COMMANDING_ACTIVE during the run"
+
+
+def test_demo_cell_realtime_short(tmp_path):
+    """``phri demo --mode realtime``: the driver paces the cell against the wall clock.
+
+    Whether the session holds for the whole second depends on the machine's load (a loaded
+    2-core machine misses replies and the driver ends the session, as a robot would); the run,
+    its report and the monitor's recording must be complete and true either way.
+    """
+    out = tmp_path / "demo"
+    p = subprocess.run([sys.executable, "-m", "service.cli", "demo", "--out", str(out), "--duration", "1.0",
+                        "--mode", "realtime", "--no-figures"],
+                       capture_output=True, text=True, timeout=600, check=False)
+    report = json.loads((out / "report.json").read_text())
+    assert p.returncode == (0 if report["ok"] else 1), p.stdout + p.stderr
+    assert report["error"] in ("", SESSION_DROP), report["error"]
+    assert report["mode"] == "realtime" and report["steps"] == 1000
+    assert report["processes"] == {"iiwa.controller": 0, "iiwa.driver": 0, "monitor": 0}
+    cell = yaml.safe_load((out / "cell" / "cell.yaml").read_text())
+    assert cell["timing"]["mode"] == "realtime"
+    print(f"realtime demo 1 s: ok={report['ok']}, missed {report['bus']['missed']}, "
+          f"reply p50 {report['controller']['reply_us']['p50']:.0f} µs, "
+          f"p99 {report['controller']['reply_us']['p99']:.0f} µs")
+
+    # the recording shows what the driver measured and the session as the driver ran it
+    comp = read_components(out / "demo.rrd")
+    rec = np.load(out / "cell" / "driver_series.npz")
+    by_time = {round(x, 6): k for k, x in enumerate(rec["robot_time"])}
+    hits = 0
+    for t, q in comp["/iiwa/joints/q"]["Scalars:scalars"]:
+        k = by_time.get(round(t, 6))
+        if k is not None:
+            np.testing.assert_array_equal(q, rec["measured/q"][k])
+            hits += 1
+    assert hits >= 0.9 * 100
+    for t, s in comp["/iiwa/fri/session_state"]["Scalars:scalars"]:
+        k = by_time.get(round(t, 6))
+        if k is not None:
+            assert s == [rec["session_state"][k]]
+    dq = comp["/iiwa/joints/dq"]["Scalars:scalars"]
+    assert len(dq) >= 0.5 * 100 and max(np.abs(v).max() for _t, v in dq) > 0.0
