@@ -278,7 +278,8 @@ class DriverNode:
         """Run until stopped or the cycle bound; returns the exit code (0 ok)."""
         set_timer_slack()
         pin_cpus(self.setup.entry.driver.cpu)
-        set_rt_priority(self.setup.entry.driver.rt_priority)
+        if self.mode == "realtime":  # lockstep holds the CPU: real-time throttling would stall it
+            set_rt_priority(self.setup.entry.driver.rt_priority)
         scen = self.setup.scenario
         q0 = np.array(scen.initial.q, dtype=float)
         dq0 = None if scen.initial.dq is None else np.array(scen.initial.dq, dtype=float)
@@ -362,10 +363,13 @@ class DriverNode:
         auto = self.setup.entry.auto_command
         next_house = 0.0
         tick = time.perf_counter()
-        pending: MonitoringMessage | None = None  # the last cycle, to record after the next publish
 
         def after(prev: MonitoringMessage) -> None:
-            """Book-keeping of the previous cycle, done while the controller computes."""
+            """Book-keeping of a finished cycle, after its step.
+
+            Off the reply's latency path: with the controller on the same CPU, work done while
+            it computes delays its answer.
+            """
             if rec is not None and self._recording and rec.rows < rec.capacity:
                 self._record(rec, prev)
             if truth_every and c.cycles % truth_every == 0:
@@ -393,13 +397,6 @@ class DriverNode:
             payload = encode_monitoring(msg, rid)
             t_pub = time.perf_counter()
             state_pub.put(payload)
-            if pending is not None:
-                after(pending)
-            now = time.perf_counter()
-            if now >= next_house:
-                next_house = now + _HOUSEKEEPING
-                presence.tick(now)
-                self._controller = watch.update(now)
             if lockstep:
                 got = self._await_lockstep(stop, msg, payload, t_pub, state_pub, inbox, presence, watch)
             else:
@@ -412,7 +409,12 @@ class DriverNode:
             self._recording = self._first_active_t is not None
             if self._recording:
                 c.commanding_cycles += 1
-            pending = msg
+            after(msg)
+            now = time.perf_counter()
+            if now >= next_house:
+                next_house = now + _HOUSEKEEPING
+                presence.tick(now)
+                self._controller = watch.update(now)
             if lockstep:
                 if self._controller != PeerState.ALIVE and not got:
                     sleep_until(t_pub + dt)  # no controller: real time, not a busy loop
@@ -425,9 +427,8 @@ class DriverNode:
                     c.resyncs += 1
                     log.warning("driver loop %.1f ms behind the clock: re-synchronised", (now - tick) * 1e3)
                     tick = now
+            inbox.arm(tick + window)  # the next reply deadline, announced while idle
             sleep_until(tick)
-        if pending is not None:
-            after(pending)
         return 0
 
     def _take(self, msg: MonitoringMessage, sample: Any, t_pub: float, *, lockstep: bool) -> bool:

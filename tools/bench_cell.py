@@ -37,6 +37,8 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SCENARIO = ROOT / "configs" / "scenarios" / "demo_posture_push.yaml"
 PAYLOAD = 450  # bytes, about a 7-joint monitoring message
+RT_PRIORITY = 10
+SPIN = 0.001
 
 
 def free_port() -> int:
@@ -45,17 +47,33 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def pin(cpu: int | None) -> None:
+def pin(cpu: int | None, rt: int | None = None) -> None:
+    """Pin to ``cpu`` and switch to SCHED_FIFO ``rt`` (before any session: Zenoh's threads inherit it)."""
     if cpu is not None:
         os.sched_setaffinity(0, {cpu})
+    if rt is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt))
+        except OSError as exc:
+            print(f"  no SCHED_FIFO ({exc}): normal scheduling", flush=True)
 
 
-def placement_cpus(name: str) -> tuple[int | None, int | None, float]:
-    """(driver CPU, controller CPU, spin [s]) of a placement."""
+def placement_cpus(name: str) -> tuple[int | None, int | None, float, int | None]:
+    """(driver CPU, controller CPU, spin [s], SCHED_FIFO priority) of a placement.
+
+    ``<base>`` or ``<base>-rt`` (both processes under SCHED_FIFO priority `RT_PRIORITY`);
+    bases: ``none``, ``split``, ``same``, ``split-spin``, ``same-spin``.
+    """
+    rt = RT_PRIORITY if name.endswith("-rt") else None
+    base = name.removesuffix("-rt")
     cpus = sorted(os.sched_getaffinity(0))
     a, b = cpus[0], cpus[1 % len(cpus)]
-    return {"none": (None, None, 0.0), "split": (a, b, 0.0), "same": (a, a, 0.0),
-            "split-spin": (a, b, 0.001)}[name]
+    table = {"none": (None, None, 0.0), "split": (a, b, 0.0), "same": (a, a, 0.0),
+             "split-spin": (a, b, SPIN), "same-spin": (a, a, SPIN)}
+    if base not in table:
+        raise SystemExit(f"unknown placement {name!r}: expected one of {sorted(table)}, optionally with -rt")
+    drv, ctl, spin = table[base]
+    return drv, ctl, spin, rt
 
 
 def stats_us(x: np.ndarray) -> dict[str, float]:
@@ -69,8 +87,17 @@ def stats_us(x: np.ndarray) -> dict[str, float]:
 # ---------------------------------------------------------------------- floors (child processes)
 
 
-def _udp_pong(port: int, cpu: int | None) -> None:
-    pin(cpu)
+def _pace(tick: float) -> None:
+    """Sleep until ``tick`` (perf_counter [s]), spinning the last 100 µs."""
+    remaining = tick - time.perf_counter()
+    if remaining > 1e-4:
+        time.sleep(remaining - 1e-4)
+    while time.perf_counter() < tick:
+        pass
+
+
+def _udp_pong(port: int, cpu: int | None, rt: int | None) -> None:
+    pin(cpu, rt)
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", port))
     while True:
@@ -80,8 +107,8 @@ def _udp_pong(port: int, cpu: int | None) -> None:
         s.sendto(data, addr)
 
 
-def _udp_ping(port: int, cpu: int | None, seconds: float, out: str) -> None:
-    pin(cpu)
+def _udp_ping(port: int, cpu: int | None, rt: int | None, seconds: float, out: str) -> None:
+    pin(cpu, rt)
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.settimeout(0.5)
     payload = bytes(PAYLOAD)
@@ -97,10 +124,7 @@ def _udp_ping(port: int, cpu: int | None, seconds: float, out: str) -> None:
     end = tick + seconds
     while tick < end:
         tick += 0.001
-        while time.perf_counter() < tick - 1e-4:
-            time.sleep(max(0.0, tick - 1e-4 - time.perf_counter()))
-        while time.perf_counter() < tick:
-            pass
+        _pace(tick)
         t0 = time.perf_counter()
         s.sendto(payload, ("127.0.0.1", port))
         try:
@@ -112,28 +136,119 @@ def _udp_ping(port: int, cpu: int | None, seconds: float, out: str) -> None:
     np.save(out, np.array(lat[100:]))
 
 
-def _zenoh_pong(port: int, cpu: int | None, spin: float) -> None:
-    pin(cpu)
-    from service.bus.inbox import Inbox
+def _bare_config(listen: str | None, connect: str | None) -> Any:
+    import zenoh
+
+    c = zenoh.Config()
+    for key, value in [("mode", "peer"), ("listen/endpoints", [listen] if listen else []),
+                       ("connect/endpoints", [connect] if connect else []),
+                       ("scouting/multicast/enabled", False), ("scouting/gossip/enabled", False)]:
+        c.insert_json5(key, json.dumps(value))
+    return c
+
+
+def _bare_pong(port: int, cpu: int | None, rt: int | None, callback: bool) -> None:
+    """Bare Zenoh pong: answers from the subscriber callback, or from a thread blocked in recv."""
+    pin(cpu, rt)
+    import zenoh
+
+    s = zenoh.open(_bare_config(f"tcp/127.0.0.1:{port}", None))
+    pub = s.declare_publisher("bench/pong", express=True)
+    if callback:
+        import threading
+
+        done = threading.Event()
+
+        def answer(sample: Any) -> None:
+            data = sample.payload.to_bytes()
+            pub.put(data)
+            if data == b"quit":
+                done.set()
+
+        sub = s.declare_subscriber("bench/ping", answer)
+        done.wait()
+    else:
+        sub = s.declare_subscriber("bench/ping", zenoh.handlers.FifoChannel(64))
+        while True:
+            data = sub.recv().payload.to_bytes()
+            pub.put(data)
+            if data == b"quit":
+                break
+    time.sleep(0.1)
+    sub.undeclare()
+    s.close()  # type: ignore[no-untyped-call]
+
+
+def _bare_ping(port: int, cpu: int | None, rt: int | None, seconds: float, out: str) -> None:
+    """Bare Zenoh ping: put, then block in the FIFO channel's recv for the answer."""
+    pin(cpu, rt)
+    import zenoh
+
+    s = zenoh.open(_bare_config(None, f"tcp/127.0.0.1:{port}"))
+    pub = s.declare_publisher("bench/ping", express=True)
+    sub = s.declare_subscriber("bench/pong", zenoh.handlers.FifoChannel(64))
+    for _ in range(400):
+        pub.put(b"probe")
+        time.sleep(0.02)
+        if sub.try_recv() is not None:
+            break
+    time.sleep(0.2)
+    while sub.try_recv() is not None:
+        pass
+    lat = []
+    tick = time.perf_counter()
+    end = tick + seconds
+    k = 0
+    while tick < end:
+        tick += 0.001
+        _pace(tick)
+        k += 1
+        key = k.to_bytes(8, "little")
+        payload = key + bytes(PAYLOAD - 8)
+        t0 = time.perf_counter()
+        pub.put(payload)
+        while sub.recv().payload.to_bytes()[:8] != key:
+            pass
+        lat.append((time.perf_counter() - t0) * 1e6)
+    pub.put(b"quit")
+    sub.recv()
+    s.close()  # type: ignore[no-untyped-call]
+    np.save(out, np.array(lat[100:]))
+
+
+def _zenoh_pong(port: int, cpu: int | None, rt: int | None, spin: float) -> None:
+    """Project-layer pong: the controller's path (session from `BusConfig`, answering in the callback)."""
+    pin(cpu, rt)
+    import threading
+
     from service.bus.session import BusConfig, open_session
     from service.nodes.process import set_timer_slack
 
     set_timer_slack()
     s = open_session(BusConfig(listen=[f"tcp/127.0.0.1:{port}"]))
     pub = s.declare_publisher("bench/pong", express=True)
-    inbox = Inbox(s, "bench/ping", keep_newest=False)
-    while True:
-        smp = inbox.recv(time.perf_counter() + 1.0, spin=spin)
-        if smp is None:
-            continue
-        data = smp.payload.to_bytes()
-        if data == b"quit":
-            return
-        pub.put(data)
+    done = threading.Event()
+    lock = threading.Lock()
+
+    def answer(sample: Any) -> None:
+        with lock:
+            data = sample.payload.to_bytes()
+            pub.put(data)
+            if data == b"quit":
+                done.set()
+
+    sub = s.declare_subscriber("bench/ping", answer)
+    while not done.wait(0.005):  # the controller's main loop keeps house every 5 ms
+        with lock:
+            pass
+    time.sleep(0.1)
+    sub.undeclare()
+    s.close()  # type: ignore[no-untyped-call]
 
 
-def _zenoh_ping(port: int, cpu: int | None, spin: float, seconds: float, out: str) -> None:
-    pin(cpu)
+def _zenoh_ping(port: int, cpu: int | None, rt: int | None, spin: float, seconds: float, out: str) -> None:
+    """Project-layer ping: the driver's path (`Inbox` with a deadline, optional spin)."""
+    pin(cpu, rt)
     from service.bus.inbox import Inbox
     from service.bus.session import BusConfig, open_session
     from service.nodes.process import set_timer_slack, sleep_until
@@ -155,6 +270,7 @@ def _zenoh_ping(port: int, cpu: int | None, spin: float, seconds: float, out: st
     k = 0
     while tick < end:
         tick += 0.001
+        inbox.arm(tick + 0.0009)  # announced while idle, as the driver does
         sleep_until(tick)
         k += 1
         payload = k.to_bytes(8, "little") + bytes(PAYLOAD - 8)
@@ -170,8 +286,13 @@ def _zenoh_ping(port: int, cpu: int | None, spin: float, seconds: float, out: st
     np.save(out, np.array(lat[100:]))
 
 
-def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, seconds: float,
-              tmp: Path) -> dict[str, float]:
+FLOORS = ("udp", "bare", "bare_cb", "zenoh")
+"""Floors: raw UDP; bare Zenoh (pong blocked in recv); bare Zenoh answering in the callback; the
+project's bus layer."""
+
+
+def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, rt: int | None,
+              seconds: float, tmp: Path) -> dict[str, float]:
     port = free_port()
     out = tmp / f"floor_{kind}.npy"
     me = [sys.executable, str(Path(__file__).resolve()), "_child"]
@@ -180,11 +301,14 @@ def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, 
         return [*me, name, json.dumps(kw)]
 
     if kind == "udp":
-        srv = subprocess.Popen(child("udp_pong", port=port, cpu=ctl_cpu))
-        cli = child("udp_ping", port=port, cpu=drv_cpu, seconds=seconds, out=str(out))
+        srv = subprocess.Popen(child("udp_pong", port=port, cpu=ctl_cpu, rt=rt))
+        cli = child("udp_ping", port=port, cpu=drv_cpu, rt=rt, seconds=seconds, out=str(out))
+    elif kind in ("bare", "bare_cb"):
+        srv = subprocess.Popen(child("bare_pong", port=port, cpu=ctl_cpu, rt=rt, callback=kind == "bare_cb"))
+        cli = child("bare_ping", port=port, cpu=drv_cpu, rt=rt, seconds=seconds, out=str(out))
     else:
-        srv = subprocess.Popen(child("zenoh_pong", port=port, cpu=ctl_cpu, spin=spin))
-        cli = child("zenoh_ping", port=port, cpu=drv_cpu, spin=spin, seconds=seconds, out=str(out))
+        srv = subprocess.Popen(child("zenoh_pong", port=port, cpu=ctl_cpu, rt=rt, spin=spin))
+        cli = child("zenoh_ping", port=port, cpu=drv_cpu, rt=rt, spin=spin, seconds=seconds, out=str(out))
     try:
         subprocess.run(cli, check=True, timeout=seconds + 60)
         srv.wait(timeout=10)
@@ -199,7 +323,7 @@ def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, 
 
 
 def write_cell(tmp: Path, scenario: Path, solver: dict[str, Any], mode: str, drv_cpu: int | None,
-               ctl_cpu: int | None, spin: float, tag: str) -> Path:
+               ctl_cpu: int | None, spin: float, tag: str, rt: int | None = None) -> Path:
     sc = yaml.safe_load(scenario.read_text(encoding="utf-8"))
     sc["robot"] = str((scenario.parent / sc["robot"]).resolve())
     sc["controller"]["solver"] = solver
@@ -222,6 +346,8 @@ def write_cell(tmp: Path, scenario: Path, solver: dict[str, Any], mode: str, drv
         drv["cpu"] = [drv_cpu]
     if ctl_cpu is not None:
         ctl["cpu"] = [ctl_cpu]
+    if rt is not None:
+        drv["rt_priority"] = ctl["rt_priority"] = rt
     cell = {"name": "bench", "timing": {"mode": mode, "spin": spin},
             "robots": [{"name": "iiwa", "scenario": str(sc_path), "driver": drv, "controller": ctl}],
             "monitor": {"enabled": False}}
@@ -287,12 +413,13 @@ def realtime_result(st: dict[str, Any]) -> dict[str, Any]:
 def main() -> int:
     if len(sys.argv) == 4 and sys.argv[1] == "_child":
         children = {"udp_pong": _udp_pong, "udp_ping": _udp_ping, "zenoh_pong": _zenoh_pong,
-                    "zenoh_ping": _zenoh_ping}
+                    "zenoh_ping": _zenoh_ping, "bare_pong": _bare_pong, "bare_ping": _bare_ping}
         children[sys.argv[2]](**json.loads(sys.argv[3]))
         return 0
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--duration", type=float, default=20.0, help="seconds of commanding per realtime run")
     ap.add_argument("--floor-seconds", type=float, default=10.0, help="seconds per ping-pong floor")
+    ap.add_argument("--floors", default=",".join(FLOORS), help=f"comma-separated floors of {FLOORS}")
     ap.add_argument("--solvers", default="augmented,dcts", help="comma-separated solver kinds")
     ap.add_argument("--placements", default="none,split,same",
                     help="comma-separated: none, split, same, split-spin")
@@ -307,16 +434,16 @@ def main() -> int:
                                "load_avg_start": os.getloadavg(), "realtime": {}, "floors": {},
                                "lockstep": {}}
     solvers = [s for s in a.solvers.split(",") if s]
-    for placement in a.placements.split(","):
-        drv_cpu, ctl_cpu, spin = placement_cpus(placement)
-        results["floors"][placement] = {
-            "udp_rtt_us": run_floor("udp", drv_cpu, ctl_cpu, spin, a.floor_seconds, tmp),
-            "zenoh_rtt_us": run_floor("zenoh", drv_cpu, ctl_cpu, spin, a.floor_seconds, tmp),
-        }
-        print(f"[{placement}] floors: {json.dumps(results['floors'][placement])}", flush=True)
+    for placement in [p for p in a.placements.split(",") if p]:
+        drv_cpu, ctl_cpu, spin, rt = placement_cpus(placement)
+        floors = {}
+        for kind in [f for f in a.floors.split(",") if f]:
+            floors[f"{kind}_rtt_us"] = run_floor(kind, drv_cpu, ctl_cpu, spin, rt, a.floor_seconds, tmp)
+            print(f"[{placement}] floor {kind}: {json.dumps(floors[f'{kind}_rtt_us'])}", flush=True)
+        results["floors"][placement] = floors
         for solver in solvers:
             tag = f"rt_{placement}_{solver}"
-            cell = write_cell(tmp, a.scenario, {"kind": solver}, "realtime", drv_cpu, ctl_cpu, spin, tag)
+            cell = write_cell(tmp, a.scenario, {"kind": solver}, "realtime", drv_cpu, ctl_cpu, spin, tag, rt)
             err = check_scenario(cell)
             if err:
                 results["realtime"][f"{placement}/{solver}"] = {"skipped": err[-300:]}
@@ -326,11 +453,11 @@ def main() -> int:
             res = realtime_result(st)
             results["realtime"][f"{placement}/{solver}"] = res
             print(f"[{placement}] {solver}: {json.dumps(res)}", flush=True)
-    for placement in a.lockstep_placements.split(","):
-        drv_cpu, ctl_cpu, _ = placement_cpus(placement)
+    for placement in [p for p in a.lockstep_placements.split(",") if p]:
+        drv_cpu, ctl_cpu, _, rt = placement_cpus(placement)
         for solver in solvers:
             tag = f"ls_{placement}_{solver}"
-            cell = write_cell(tmp, a.scenario, {"kind": solver}, "lockstep", drv_cpu, ctl_cpu, 0.0, tag)
+            cell = write_cell(tmp, a.scenario, {"kind": solver}, "lockstep", drv_cpu, ctl_cpu, 0.0, tag, rt)
             if check_scenario(cell):
                 results["lockstep"][f"{placement}/{solver}"] = {"skipped": True}
                 continue

@@ -15,12 +15,20 @@ bus:
 robots:
   - name: iiwa
     scenario: ../scenarios/demo_posture_push.yaml
+    # Placement (measured with tools/bench_cell.py on a 2-vCPU VM): driver and controller on the
+    # same CPU under SCHED_FIFO. They take turns within a cycle (state -> compute -> reply ->
+    # physics step), so one CPU suffices, and each hand-off is a switch on that CPU instead of a
+    # wake-up of an idle vCPU (~100 µs more per hop on a VM). SCHED_FIFO keeps other work off
+    # them; without the privilege the processes warn and run normally (realtime mode only).
+    # With a controller that computes more than ~half a period, split them: cpu [0] / [1].
     driver:
       listen: [tcp/127.0.0.1:7447]
-      # cpu: [0]          # pin on machines with CPUs to spare (see tools/bench_cell.py)
+      cpu: [0]
+      rt_priority: 10
     controller:
       listen: [tcp/127.0.0.1:7448]
-      # cpu: [1]
+      cpu: [0]
+      rt_priority: 10
     diag_every: 10        # diagnostics at 100 Hz
     truth_every: 10       # ground truth at 100 Hz (evaluation only)
 monitor:

@@ -19,6 +19,7 @@ reason; `DecodeStats` counts rejections by reason. No pickle anywhere.
 
 from __future__ import annotations
 
+import math
 import struct
 from collections import Counter
 from enum import IntEnum
@@ -31,6 +32,7 @@ from drivers.fri.protocol import (
     ConnectionQuality,
     ControlMode,
     DriveState,
+    FloatArray,
     MonitoringMessage,
     OperationMode,
     SafetyState,
@@ -171,16 +173,46 @@ def _header(data: bytes | bytearray | memoryview, expected: MessageType, n_expec
     return rid, n, seq, stamp
 
 
+_MON_ENUMS: tuple[tuple[str, type[IntEnum]], ...] = (
+    ("session_state", SessionState), ("quality", ConnectionQuality), ("safety_state", SafetyState),
+    ("drive_state", DriveState), ("operation_mode", OperationMode), ("control_mode", ControlMode),
+    ("command_mode", ClientCommandMode),
+)
+_LOOKUP: dict[type[IntEnum], dict[int, IntEnum]] = {cls: {int(m): m for m in cls} for _n, cls in _MON_ENUMS}
+
+
 def _enum(cls: type[IntEnum], value: int, name: str) -> IntEnum:
+    member = _LOOKUP[cls].get(value) if cls in _LOOKUP else None
+    if member is not None:
+        return member
     try:
         return cls(value)
     except ValueError:
         raise DecodeError("bad_enum", f"{name}: {value} is not a valid {cls.__name__}") from None
 
 
+def _check_monitoring(data: bytes | bytearray | memoryview, n: int | None,
+                      robot_id: int | None) -> tuple[int, int, int, tuple[IntEnum, ...], float, float]:
+    """Validate everything but the joint vectors; returns n, seq, stamp, enums, sample time, tracking."""
+    _rid, nj, seq, stamp = _header(data, MessageType.MONITORING, n, robot_id)
+    if len(data) != monitoring_size(nj):
+        raise DecodeError(
+            "bad_length", f"expected {monitoring_size(nj)} bytes for {nj} joints, got {len(data)}"
+        )
+    sample_time, tracking, *codes = _MON_FIXED.unpack_from(data, HEADER_SIZE)
+    if not (math.isfinite(sample_time) and 0.0 < sample_time <= 1.0):
+        raise DecodeError("bad_value", f"sample_time must be in (0, 1] s, got {sample_time}")
+    if not (math.isfinite(tracking) and 0.0 <= tracking <= 1.0):
+        raise DecodeError("bad_value", f"tracking_performance must be in [0, 1], got {tracking}")
+    if stamp < 0:
+        raise DecodeError("bad_value", f"time stamp must be >= 0, got {stamp}")
+    enums = tuple(_enum(cls, code, name) for (name, cls), code in zip(_MON_ENUMS, codes, strict=False))
+    return nj, seq, stamp, enums, sample_time, tracking
+
+
 def decode_monitoring(data: bytes | bytearray | memoryview, *, n: int | None = None,
                       robot_id: int | None = None) -> MonitoringMessage:
-    """Decode and validate a monitoring message.
+    """Decode and validate a monitoring message (into new arrays; see `MonitoringDecoder`).
 
     Args:
         data: The received bytes.
@@ -191,36 +223,110 @@ def decode_monitoring(data: bytes | bytearray | memoryview, *, n: int | None = N
         DecodeError: With the reason (truncated, bad_length, bad_magic, bad_version, bad_type,
             bad_robot, bad_dimension, bad_enum, non_finite, bad_value).
     """
-    _rid, nj, seq, stamp = _header(data, MessageType.MONITORING, n, robot_id)
-    if len(data) != monitoring_size(nj):
-        raise DecodeError(
-            "bad_length", f"expected {monitoring_size(nj)} bytes for {nj} joints, got {len(data)}"
-        )
-    sample_time, tracking, s, qual, saf, drv, op, ctl, cm, _pad = _MON_FIXED.unpack_from(data, HEADER_SIZE)
-    if not (np.isfinite(sample_time) and 0.0 < sample_time <= 1.0):
-        raise DecodeError("bad_value", f"sample_time must be in (0, 1] s, got {sample_time}")
-    if not (np.isfinite(tracking) and 0.0 <= tracking <= 1.0):
-        raise DecodeError("bad_value", f"tracking_performance must be in [0, 1], got {tracking}")
+    nj, seq, stamp, enums, sample_time, tracking = _check_monitoring(data, n, robot_id)
     arrays = np.frombuffer(data, dtype="<f8", offset=HEADER_SIZE + _MON_FIXED.size).reshape(_MON_ARRAYS, nj)
     if not np.isfinite(arrays).all():
         raise DecodeError("non_finite", "joint vectors contain NaN or inf")
-    if stamp < 0:
-        raise DecodeError("bad_value", f"time stamp must be >= 0, got {stamp}")
     a = arrays.astype(np.float64)  # one copy, native byte order, writable
+    return _monitoring(seq, stamp, enums, sample_time, tracking, a)
+
+
+def _monitoring(seq: int, stamp: int, enums: tuple[IntEnum, ...], sample_time: float, tracking: float,
+                a: FloatArray) -> MonitoringMessage:
     return MonitoringMessage(
         seq=seq, time_sec=stamp // 1_000_000_000, time_nsec=stamp % 1_000_000_000,
         sample_time=sample_time,
-        session_state=SessionState(_enum(SessionState, s, "session_state")),
-        quality=ConnectionQuality(_enum(ConnectionQuality, qual, "quality")),
-        safety_state=SafetyState(_enum(SafetyState, saf, "safety_state")),
-        drive_state=DriveState(_enum(DriveState, drv, "drive_state")),
-        operation_mode=OperationMode(_enum(OperationMode, op, "operation_mode")),
-        control_mode=ControlMode(_enum(ControlMode, ctl, "control_mode")),
-        command_mode=ClientCommandMode(_enum(ClientCommandMode, cm, "command_mode")),
-        tracking_performance=tracking,
+        session_state=SessionState(enums[0]), quality=ConnectionQuality(enums[1]),
+        safety_state=SafetyState(enums[2]), drive_state=DriveState(enums[3]),
+        operation_mode=OperationMode(enums[4]), control_mode=ControlMode(enums[5]),
+        command_mode=ClientCommandMode(enums[6]), tracking_performance=tracking,
         measured_position=a[0], measured_torque=a[1], commanded_position=a[2],
         commanded_torque=a[3], external_torque=a[4], ipo_position=a[5],
     )
+
+
+class MonitoringDecoder:
+    """Decodes monitoring messages of ``n`` joints into one reused message (no per-cycle allocation).
+
+    The returned message and its arrays are overwritten by the next successful `decode` (a
+    rejected message leaves them untouched); copy what must outlive a cycle. Validation is the
+    same as `decode_monitoring`.
+
+    Args:
+        n: Number of joints.
+        robot_id: Expected robot id (None: any).
+    """
+
+    def __init__(self, n: int, robot_id: int | None = None) -> None:
+        self.n = n
+        self.robot_id = robot_id
+        self._arrays = np.zeros((_MON_ARRAYS, n))
+        self._scratch = np.zeros((_MON_ARRAYS, n))
+        self._finite = np.zeros((_MON_ARRAYS, n), dtype=bool)
+        z = self._arrays
+        self.msg = MonitoringMessage(
+            seq=0, time_sec=0, time_nsec=0, sample_time=1e-3, session_state=SessionState.IDLE,
+            quality=ConnectionQuality.POOR, safety_state=SafetyState.NORMAL, drive_state=DriveState.OFF,
+            operation_mode=OperationMode.AUT, control_mode=ControlMode.JOINT_IMPEDANCE,
+            command_mode=ClientCommandMode.NO_COMMAND, tracking_performance=0.0,
+            measured_position=z[0], measured_torque=z[1], commanded_position=z[2], commanded_torque=z[3],
+            external_torque=z[4], ipo_position=z[5],
+        )
+
+    def decode(self, data: bytes | bytearray | memoryview) -> MonitoringMessage:
+        """Decode and validate ``data`` into the reused message.
+
+        Raises:
+            DecodeError: As `decode_monitoring`.
+        """
+        nj, seq, stamp, enums, sample_time, tracking = _check_monitoring(data, self.n, self.robot_id)
+        raw = np.frombuffer(data, dtype="<f8", offset=HEADER_SIZE + _MON_FIXED.size).reshape(_MON_ARRAYS, nj)
+        np.copyto(self._scratch, raw)
+        if not np.isfinite(self._scratch, out=self._finite).all():
+            raise DecodeError("non_finite", "joint vectors contain NaN or inf")
+        a = self._arrays
+        np.copyto(a, self._scratch)
+        m = self.msg
+        m.seq, m.time_sec, m.time_nsec = seq, stamp // 1_000_000_000, stamp % 1_000_000_000
+        m.sample_time, m.tracking_performance = sample_time, tracking
+        (m.session_state, m.quality, m.safety_state, m.drive_state, m.operation_mode, m.control_mode,
+         m.command_mode) = enums  # type: ignore[assignment]
+        m.measured_position, m.measured_torque, m.commanded_position = a[0], a[1], a[2]
+        m.commanded_torque, m.external_torque, m.ipo_position = a[3], a[4], a[5]
+        return m
+
+
+class CommandEncoder:
+    """Encodes commands of ``n`` joints into one reused buffer (no per-cycle allocation).
+
+    The returned buffer is overwritten by the next `encode`; publish it (Zenoh copies it) before.
+
+    Args:
+        n: Number of joints.
+        robot_id: Robot id of the header.
+    """
+
+    def __init__(self, n: int, robot_id: int) -> None:
+        self.n = n
+        self.robot_id = robot_id
+        self.buf = bytearray(command_size(n))
+        self._arrays = np.frombuffer(self.buf, dtype="<f8", offset=HEADER_SIZE).reshape(_CMD_ARRAYS, n)
+
+    def encode(self, seq: int, joint_position: FloatArray, torque: FloatArray,
+               stamp_ns: int = 0) -> bytearray:
+        """Encode one command (arrays shape (n,)); returns the reused buffer.
+
+        Raises:
+            DecodeError: ``bad_dimension`` if an array's shape is not (n,).
+        """
+        if joint_position.shape != (self.n,) or torque.shape != (self.n,):
+            raise DecodeError("bad_dimension", f"expected ({self.n},) arrays, got {joint_position.shape} "
+                                               f"and {torque.shape}")
+        _HEADER.pack_into(self.buf, 0, MAGIC, SCHEMA_VERSION, MessageType.COMMAND, self.robot_id, self.n, 0,
+                          seq & 0xFFFFFFFFFFFFFFFF, stamp_ns)
+        self._arrays[0] = joint_position
+        self._arrays[1] = torque
+        return self.buf
 
 
 def decode_command(data: bytes | bytearray | memoryview, *, n: int | None = None,

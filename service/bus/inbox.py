@@ -5,6 +5,12 @@ GIL is released, the wake-up comes straight from Zenoh's thread), but it has no 
 adds one: a small waker thread publishes a session-local, marked, empty sample on the same key
 when an armed deadline passes, which ends the wait. The waker only runs while a wait is armed;
 it never touches the received data.
+
+Telling the waker about a new deadline wakes it (a thread switch). A periodic caller that knows
+its next deadline ahead (the driver: the next cycle's reply deadline) calls `arm` while it is
+idle, so that the wait itself starts without waking anyone: the one wake-up on the latency path
+is then the sample's. (A subscriber callback feeding a queue with a timed get was measured
+slower: ~45 µs more per round trip, the GIL hand-off on Zenoh's thread.)
 """
 
 from __future__ import annotations
@@ -42,7 +48,8 @@ class Inbox:
         self._wake = session.declare_publisher(key, allowed_destination=zenoh.Locality.SESSION_LOCAL)
         self._token = os.urandom(16)
         self._cv = threading.Condition(threading.Lock())
-        self._deadline = math.inf
+        self._deadline = math.inf  # of the wait in progress
+        self._armed = math.inf  # of a wait announced ahead (`arm`)
         self._target = math.inf  # what the waker sleeps towards
         self._closed = False
         self.wakes = 0
@@ -59,6 +66,18 @@ class Inbox:
             s = self._sub.try_recv()
             if s is None or not self._is_wake(s):
                 return s
+
+    def arm(self, deadline: float) -> None:
+        """Announce the deadline of a coming `recv`, so that `recv` need not wake the waker.
+
+        Call it while idle (e.g. before sleeping until the next cycle); a `recv` whose deadline
+        is not earlier than the armed one then starts without a thread switch. An armed deadline
+        that passes without a wait is dropped.
+        """
+        with self._cv:
+            self._armed = deadline
+            if deadline < self._target:
+                self._cv.notify()
 
     def recv(self, deadline: float, *, spin: float = 0.0) -> zenoh.Sample | None:
         """Wait for the next sample until ``deadline`` (``time.perf_counter()`` [s]).
@@ -117,14 +136,19 @@ class Inbox:
     def _run(self) -> None:
         with self._cv:
             while not self._closed:
-                if math.isinf(self._deadline):
+                t = min(self._deadline, self._armed)
+                if math.isinf(t):
                     self._target = math.inf
                     self._cv.wait()
                     continue
-                remaining = self._deadline - time.perf_counter()
-                if remaining > 0:
-                    self._target = self._deadline
-                    self._cv.wait(remaining)
+                now = time.perf_counter()
+                if t > now:
+                    self._target = t
+                    self._cv.wait(t - now)
+                    continue
+                if self._armed <= now:
+                    self._armed = math.inf
+                if self._deadline > now:
                     continue
                 self._deadline = math.inf
                 self.wakes += 1

@@ -38,8 +38,10 @@ class ProcessConfig(StrictModel):
         connect: Endpoints it connects to; None: derived from the roles.
         cpu: CPUs to pin the process to (``os.sched_setaffinity``); None: not pinned.
         rt_priority: Run the process (and the threads it starts) under the SCHED_FIFO real-time
-            policy at this priority (1-99; needs the privilege); None: normal scheduling. Do not
-            combine with ``timing.spin`` on a CPU other processes need.
+            policy at this priority (1-99; needs the privilege, else a warning and normal
+            scheduling); None: normal scheduling. Drivers and controllers apply it in realtime
+            mode only (lockstep keeps a CPU busy, which the kernel's real-time throttling would
+            stall). Do not combine with ``timing.spin`` on a CPU other processes need.
     """
 
     listen: list[str] = Field(default_factory=list)

@@ -6,7 +6,11 @@ compact diagnostics every ``diag_every`` cycles on ``.../control/diag`` (`servic
 
 Stream handling:
 
-- Only the newest queued state is answered. A gap in the counter (skipped states) re-anchors the
+- Dispatch: each state is answered in the subscriber's callback, on Zenoh's receive thread (no
+  hand-off to another thread); the main thread keeps house (heartbeat, status, peers, stale
+  check) under the same lock. A lockstep cell with a geometry process answers from the main
+  loop instead (it waits there for the critical points of the state's counter). There only
+  the newest queued state is answered. A gap in the counter (skipped states) re-anchors the
   velocity estimate on the new position.
 - A repeated counter (lockstep re-send) is answered with the same command again, never
   recomputed (the run stays deterministic).
@@ -30,6 +34,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -38,7 +43,6 @@ import numpy as np
 
 from drivers.fri.protocol import (
     ClientCommandMode,
-    CommandMessage,
     ConnectionQuality,
     ControlMode,
     DriveState,
@@ -48,9 +52,11 @@ from drivers.fri.protocol import (
     SessionState,
 )
 from drivers.fri.wire import (
+    CommandEncoder,
     DecodeError,
     DecodeStats,
     MessageType,
+    MonitoringDecoder,
     decode_monitoring,
     encode_command,
     encode_monitoring,
@@ -67,6 +73,7 @@ from service.constraints.bus_source import BusCriticalPointSource
 from service.constraints.obstacle import ObstacleConstraint
 from service.control.build import build_controller
 from service.control.controller import Controller
+from service.model.snapshot import FloatArray
 from service.nodes.diag import DiagEncoder, DiagFlags
 from service.nodes.process import StopFlag, pin_cpus, set_rt_priority, set_timer_slack
 from service.nodes.stats import TimingLog
@@ -116,7 +123,18 @@ class ControllerNode:
         self.stale = False
         self.last_seq: int | None = None
         self.last_at = -math.inf
-        self._last_cmd: bytes | None = None
+        self._last_cmd: bytearray | None = None
+        self._decoder = MonitoringDecoder(n, setup.id)
+        self._encoder = CommandEncoder(n, setup.id)
+        self._diag_every = setup.entry.diag_every
+        self._lock = threading.Lock()
+        """Serialises the answering callback and the main loop's housekeeping."""
+        self._closing = False
+        self._failure: Exception | None = None
+        self._cmd_pub: Any = None
+        self._diag_pub: Any = None
+        self.dispatch = "callback"
+        """Where states are answered: ``callback`` (Zenoh's thread) or ``loop`` (the main thread)."""
         self._last_msg: MonitoringMessage | None = None
         self._compute_max = 0.0
         self._reply_max = 0.0
@@ -252,16 +270,16 @@ class ControllerNode:
         """Run until stopped; returns the exit code (0 ok)."""
         set_timer_slack()
         pin_cpus(self.setup.entry.controller.cpu)
-        set_rt_priority(self.setup.entry.controller.rt_priority)
+        if self.mode == "realtime":  # lockstep holds the CPU: real-time throttling would stall it
+            set_rt_priority(self.setup.entry.controller.rt_priority)
         self.warm_up()
         keys = self.setup.keys
         timing = self.cell.timing
         bus = self.cell.controller_bus(self.setup.entry)
         session = open_session(bus)
-        inbox = Inbox(session, keys.state, capacity=64, keep_newest=True)
-        cmd_pub = session.declare_publisher(keys.command, express=True)
+        self._cmd_pub = session.declare_publisher(keys.command, express=True)
         self.client_id = str(session.info.zid()).encode()  # the driver binds its FRI session to it
-        diag_pub = session.declare_publisher(keys.diag)
+        self._diag_pub = session.declare_publisher(keys.diag)
         presence = Presence(session, keys.process("controller"), self.status, robot_id=self.setup.id,
                             heartbeat_period=timing.heartbeat_period)
         watch = PeerWatch(session, keys.process("driver"), timeout=timing.heartbeat_timeout)
@@ -271,17 +289,35 @@ class ControllerNode:
                                        timeout=timing.heartbeat_timeout)
             if self.mode == "lockstep":
                 self._wait_for_geometry(stop, presence)
-        log.info("controller %s up: %s mode, solver %s, %d tasks, %d constraint rows, connecting to %s",
-                 self.setup.entry.name, self.mode, self.setup.scenario.controller.solver.kind,
-                 len(self.ctrl.tasks), self.ctrl.solver.n_rows, bus.connect)
+        # Answering in the subscriber's callback saves the hand-off to the main thread (a thread
+        # wake-up per state); the lockstep geometry barrier waits for messages, which a callback
+        # must not do, so that case answers from the main loop.
+        self.dispatch = "loop" if (self.geometry and self.mode == "lockstep") else "callback"
+        inbox: Inbox | None = None
+        sub: Any = None
+        if self.dispatch == "loop":
+            inbox = Inbox(session, keys.state, capacity=64, keep_newest=True)
+        else:
+            sub = session.declare_subscriber(keys.state, self._on_state)
+        log.info("controller %s up: %s mode, solver %s, %d tasks, %d constraint rows, answering in the %s, "
+                 "connecting to %s", self.setup.entry.name, self.mode,
+                 self.setup.scenario.controller.solver.kind, len(self.ctrl.tasks), self.ctrl.solver.n_rows,
+                 self.dispatch, bus.connect)
         code = 0
         try:
-            self._loop(stop, inbox, cmd_pub, diag_pub, presence, watch)
+            if inbox is not None:
+                self._loop(stop, inbox, presence, watch)
+            else:
+                self._watch_loop(stop, presence, watch)
         except Exception as exc:  # a bug: stop answering (the robot's session ends and it stops)
             self.errors.append(f"{type(exc).__name__}: {exc}")
             log.exception("controller loop failed; the robot stops when its session ends")
             code = 1
         finally:
+            with self._lock:
+                self._closing = True  # a callback still running answers nothing more
+            if sub is not None:
+                undeclare(sub)
             if self.summary_path is not None:
                 self.summary_path.parent.mkdir(parents=True, exist_ok=True)
                 self.summary_path.write_text(status_json(self.status()), encoding="utf-8")
@@ -295,68 +331,95 @@ class ControllerNode:
             if self._cp_inbox is not None:
                 self._cp_inbox.close()
             presence.close()
-            inbox.close()
-            undeclare(cmd_pub, diag_pub)
+            if inbox is not None:
+                inbox.close()
+            undeclare(self._cmd_pub, self._diag_pub)
             close_session(session)
             log.info("controller %s stopped (%s) after %d cycles", self.setup.entry.name, stop.name or "done",
                      self.cycles)
         return code
 
-    def _loop(self, stop: StopFlag, inbox: Inbox, cmd_pub: Any, diag_pub: Any, presence: Presence,
-              watch: PeerWatch) -> None:
-        timing = self.cell.timing
-        rid = self.setup.id
-        n = self.ctrl.model.nv
-        diag_every = self.setup.entry.diag_every
-        spin = timing.spin if self.mode == "realtime" else 0.0
+    def _housekeeping(self, now: float, presence: Presence, watch: PeerWatch) -> None:
+        """Heartbeat, status queries, peer watching and the stale-state check."""
+        presence.tick(now)
+        self._driver = watch.update(now)
+        if self._cp_watch is not None:
+            self._geometry_state = self._cp_watch.update(now)
+        silent = now - self.last_at > self.cell.timing.stale_timeout
+        if silent and not self.stale and self.last_seq is not None:
+            self._go_stale(now)
+
+    def _watch_loop(self, stop: StopFlag, presence: Presence, watch: PeerWatch) -> None:
+        """Callback dispatch: the main loop only keeps house; states are answered in `_on_state`."""
+        while not stop:
+            time.sleep(_HOUSEKEEPING)
+            with self._lock:
+                self._housekeeping(time.perf_counter(), presence, watch)
+                failure = self._failure
+            if failure is not None:
+                raise failure
+
+    def _on_state(self, sample: Any) -> None:
+        """Subscriber callback (Zenoh's thread): answer one state at once."""
+        t_arr = time.perf_counter()
+        with self._lock:
+            if self._closing or self._failure is not None:
+                return
+            try:
+                self._answer([sample], t_arr)
+            except Exception as exc:  # reported by the main loop, which then stops the process
+                self._failure = exc
+
+    def _loop(self, stop: StopFlag, inbox: Inbox, presence: Presence, watch: PeerWatch) -> None:
+        """Loop dispatch: receive on the main thread (the lockstep geometry barrier may wait)."""
+        spin = self.cell.timing.spin if self.mode == "realtime" else 0.0
         next_house = 0.0
         while not stop:
             batch = inbox.recv_batch(time.perf_counter() + _HOUSEKEEPING, spin=spin)
             t_arr = time.perf_counter()
-            if t_arr >= next_house:
+            if t_arr >= next_house or not batch:
                 next_house = t_arr + _HOUSEKEEPING
-                presence.tick(t_arr)
-                self._driver = watch.update(t_arr)
-                if self._cp_watch is not None:
-                    self._geometry_state = self._cp_watch.update(t_arr)
-            if not batch:
-                silent = t_arr - self.last_at > timing.stale_timeout
-                if silent and not self.stale and self.last_seq is not None:
-                    self._go_stale(t_arr, diag_pub)
-                continue
-            msg = self._newest_valid(batch, n, rid)
-            if msg is None:
-                continue
-            if msg.seq == self.last_seq and self._last_cmd is not None:
-                self.duplicates += 1
-                cmd_pub.put(self._last_cmd, attachment=self.client_id)
-                continue
-            self._resync(msg)
-            if not self._use_ext:
-                msg.external_torque = self._zero_ext
-            if self._cp_inbox is not None:
-                self._feed_geometry(stop, msg)
-            cmd = self.ctrl.step(msg)
-            if self._cp_inbox is not None:
-                self._geometry_events(msg)
-            payload = encode_command(cmd, rid, stamp_ns=time.monotonic_ns())
-            cmd_pub.put(payload, attachment=self.client_id)
-            reply_us = (time.perf_counter() - t_arr) * 1e6
-            self._last_cmd = payload
-            self._last_msg = msg
-            self.last_seq = msg.seq
-            self.last_at = t_arr
-            self.cycles += 1
-            self.reply.add(reply_us)
-            self._reply_max = max(self._reply_max, reply_us)
-            if self.ctrl.commanding:
-                cu = self.ctrl.status.compute_us
-                self.compute.add(cu)
-                self._compute_max = max(self._compute_max, cu)
-            if reply_us > self._late_us:
-                self.late += 1
-            if self.cycles % diag_every == 0:
-                diag_pub.put(self._encode_diag(msg, cmd, reply_us, DiagFlags(0)))
+                self._housekeeping(t_arr, presence, watch)
+            if batch:
+                self._answer(batch, t_arr, stop)
+
+    def _answer(self, batch: list[Any], t_arr: float, stop: StopFlag | None = None) -> None:
+        """Answer the newest valid state of ``batch`` (received at ``t_arr``) with a command."""
+        msg = self._newest_valid(batch)
+        if msg is None:
+            return
+        if msg.seq == self.last_seq and self._last_cmd is not None:
+            self.duplicates += 1
+            self._cmd_pub.put(self._last_cmd, attachment=self.client_id)
+            return
+        self._resync(msg)
+        if not self._use_ext:
+            msg.external_torque = self._zero_ext
+        if self._cp_inbox is not None:
+            self._feed_geometry(stop, msg)
+        cmd = self.ctrl.step(msg)
+        if self._cp_inbox is not None:
+            self._geometry_events(msg)
+        payload = self._encoder.encode(cmd.seq, cmd.joint_position, cmd.torque, time.monotonic_ns())
+        self._cmd_pub.put(payload, attachment=self.client_id)
+        reply_us = (time.perf_counter() - t_arr) * 1e6
+        self._last_cmd = payload  # the encoder's buffer: unchanged until the next new state
+        self._last_msg = msg
+        self.last_seq = msg.seq
+        self.last_at = t_arr
+        self.cycles += 1
+        self.reply.add(reply_us)
+        if reply_us > self._reply_max:
+            self._reply_max = reply_us
+        if self.ctrl.commanding:
+            cu = self.ctrl.status.compute_us
+            self.compute.add(cu)
+            if cu > self._compute_max:
+                self._compute_max = cu
+        if reply_us > self._late_us:
+            self.late += 1
+        if self.cycles % self._diag_every == 0:
+            self._diag_pub.put(self._encode_diag(msg, cmd.torque, reply_us, DiagFlags(0)))
 
     # ------------------------------------------------------------------ critical points
 
@@ -388,7 +451,7 @@ class ControllerNode:
         if self._cp_newest is None or m.seq >= self._cp_newest.seq or m.cycle < self._cp_newest.cycle:
             self._cp_newest = m
 
-    def _feed_geometry(self, stop: StopFlag, msg: MonitoringMessage) -> None:
+    def _feed_geometry(self, stop: StopFlag | None, msg: MonitoringMessage) -> None:
         """Take the newest critical points (lockstep: wait for those of ``msg.seq``); feed them."""
         inbox, watch = self._cp_inbox, self._cp_watch
         if inbox is None or watch is None:
@@ -397,7 +460,7 @@ class ControllerNode:
             self._take_cp(s)
         if self.mode == "lockstep":
             end = time.perf_counter() + 0.5 * self.cell.timing.lockstep_timeout
-            while not stop and (self._cp_newest is None or self._cp_newest.seq < msg.seq):
+            while not (stop is None or stop) and (self._cp_newest is None or self._cp_newest.seq < msg.seq):
                 now = time.perf_counter()
                 self._geometry_state = watch.update(now)
                 if self._geometry_state != PeerState.ALIVE or now >= end:
@@ -435,18 +498,20 @@ class ControllerNode:
                     log.info("%s: critical points fresh again", con.name)
                     self.ctrl.event(t, "geometry_fresh", f"{con.name}: critical points fresh again")
 
-    def _newest_valid(self, batch: list[Any], n: int, rid: int) -> MonitoringMessage | None:
+    def _newest_valid(self, batch: list[Any]) -> MonitoringMessage | None:
         """Decode from the newest sample back to the first valid one; count the rejected ones.
 
         Samples older than the one used are only checked (header and length, cheap) so that
-        malformed ones are still counted; well-formed ones count as skipped.
+        malformed ones are still counted; well-formed ones count as skipped. The message is the
+        decoder's reused one (valid until the next decode).
         """
         chosen: MonitoringMessage | None = None
+        n, rid = self._decoder.n, self.setup.id
         for i in range(len(batch) - 1, -1, -1):
             data = batch[i].payload.to_bytes()
             try:
                 if chosen is None:
-                    chosen = decode_monitoring(data, n=n, robot_id=rid)
+                    chosen = self._decoder.decode(data)
                     self.stats.accepted += 1
                 else:
                     read_header(data, MessageType.MONITORING, n=n, robot_id=rid)
@@ -492,7 +557,7 @@ class ControllerNode:
             else:
                 self.ctrl.velocity.reset(q, self.ctrl.velocity.value.copy())
 
-    def _go_stale(self, now: float, diag_pub: Any) -> None:
+    def _go_stale(self, now: float) -> None:
         self.stale = True
         self.stale_events += 1
         age_ms = (now - self.last_at) * 1e3
@@ -501,17 +566,16 @@ class ControllerNode:
         t = 0.0 if msg is None else self.ctrl.time_of(msg)
         self.ctrl.event(t, "state_stale", f"no state for {age_ms:.1f} ms; not commanding")
         if msg is not None:
-            zero = CommandMessage(seq=msg.seq, joint_position=msg.measured_position, torque=self._zero_ext)
-            diag_pub.put(self._encode_diag(msg, zero, 0.0, DiagFlags.STALE))
+            self._diag_pub.put(self._encode_diag(msg, self._zero_ext, 0.0, DiagFlags.STALE))
 
-    def _encode_diag(self, msg: MonitoringMessage, cmd: CommandMessage, reply_us: float,
+    def _encode_diag(self, msg: MonitoringMessage, tau: FloatArray, reply_us: float,
                      flags: DiagFlags) -> bytes:
         ctrl = self.ctrl
         enc = self._diag
         res = ctrl.result
         enc.q[:] = msg.measured_position
         enc.dq[:] = ctrl.velocity.value
-        enc.tau[:] = cmd.torque
+        enc.tau[:] = tau
         enc.tau_ext[:] = msg.external_torque
         iterations = 0
         if res is not None:
