@@ -172,6 +172,20 @@ def make_solvers(nv: int, tasks: list[Task], cons: list[Constraint]) -> dict[str
 
     out: dict[str, Callable[[], Solver]] = {
         "dcts": lambda: DCTSSolver(nv, tasks, cons, config=DCTSConfig(torque_max=TORQUE)),
+        # The same without folding the wall rows into the box of s and without rechecking
+        # ProxSuite's infeasibility verdicts (docs/dcts.md §11): the state before that fix.
+        "dcts (no fold, no recheck)": lambda: DCTSSolver(
+            nv,
+            tasks,
+            cons,
+            config=DCTSConfig.model_validate(
+                {
+                    "torque_max": TORQUE,
+                    "fold_dependent_rows": False,
+                    "qp": {"eps_abs": 1e-10, "max_iter": 40, "recheck_infeasible": False},
+                }
+            ),
+        ),
         "ghc (QP-MD)": lambda: GHCSolver(nv, tasks, cons, config=GHCConfig(torque_max=TORQUE)),
     }
 
@@ -284,8 +298,10 @@ def main() -> None:
     print(f"iiwa14, {args.cycles} cycles at 1 kHz after 300 warm-up cycles; {kind}")
     rows = (sum(t.dim for t in tasks), sum(c.dim for c in cons), model.nv)
     print("rows: {} task rows, {} constraint rows, {} torque rows".format(*rows))
-    print(f"load average at start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs; "
-          f"cpu pinned: {args.cpu}; gc frozen: {args.gc_freeze}")
+    print(
+        f"load average at start: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs; "
+        f"cpu pinned: {args.cpu}; gc frozen: {args.gc_freeze}"
+    )
     print()
     print(
         "| solver | p50 [µs] | p99 [µs] | max [µs] | cpu p50 [µs] | cpu p99 [µs] | model p50 [µs] "
@@ -304,11 +320,21 @@ def main() -> None:
                 continue
             r = run(name, factory, model, tasks, args.cycles)
             cells = [
-                r["solver"], f"{r['p50']:.0f}", f"{r['p99']:.0f}", f"{r['max']:.0f}",
-                f"{r['cpu_p50']:.0f}", f"{r['cpu_p99']:.0f}", f"{r['model_p50']:.1f}",
-                f"{r['p50_ratio']:.1f}", f"{r['p99_ratio']:.1f}",
-                f"{r['qp_p50']:.0f}", f"{r['iters']:.1f}", f"{100 * r['active']:.0f} %",
-                f"{100 * r['scaled']:.0f} %", f"{100 * r['relaxed']:.0f} %", f"{r['tau']:.1f}",
+                r["solver"],
+                f"{r['p50']:.0f}",
+                f"{r['p99']:.0f}",
+                f"{r['max']:.0f}",
+                f"{r['cpu_p50']:.0f}",
+                f"{r['cpu_p99']:.0f}",
+                f"{r['model_p50']:.1f}",
+                f"{r['p50_ratio']:.1f}",
+                f"{r['p99_ratio']:.1f}",
+                f"{r['qp_p50']:.0f}",
+                f"{r['iters']:.1f}",
+                f"{100 * r['active']:.0f} %",
+                f"{100 * r['scaled']:.0f} %",
+                f"{100 * r['relaxed']:.2f} %",
+                f"{r['tau']:.1f}",
                 str(r["failures"]),
             ]
             print("| " + " | ".join(cells) + " |", flush=True)

@@ -112,13 +112,15 @@ class DCTSConfig(QPOptions):
             limit may need ``s < 0``, a deceleration of the task).
         rank_threshold: Eigenvalues of ``Λ̂ᵢ⁻¹`` at or below it count as lost directions
             [1/kg, 1/(kg m²)].
-        fold_dependent_rows: Turn a constraint row that is a combination of the task rows (a
-            limit on a task's own coordinates, e.g. a wall on the tcp under a tcp position task)
-            into the bound on the scaling factor it is, ``lo <= βᵀ s + γ <= hi``, and tighten the
-            box of ``s`` with it instead of passing the row. Mathematically the same problem;
-            the row and ``s <= 1`` would otherwise be dependent through the task equalities, a
-            degenerate active set near ``s = 1`` that ProxSuite cannot resolve to its tolerance
-            when the two bounds are closer than about 1e-5 relative (docs/dcts.md §11).
+        fold_dependent_rows: When the exact problem is not solved, try it once more with every
+            constraint row that is a combination of the task rows (a limit on a task's own
+            coordinates, e.g. a wall on the tcp under a tcp position task) passed as the bound on
+            the scaling factor it is, ``lo <= βᵀ s + γ <= hi``, tightening the box of ``s``,
+            before the relaxed fallback. Mathematically the same problem; the row and ``s <= 1``
+            are otherwise dependent through the task equalities, a degenerate active set near
+            ``s = 1`` that ProxSuite cannot resolve to its tolerance when the two bounds are
+            closer than about 1e-5 relative (docs/dcts.md §11). Only on failure: folding every
+            cycle cost 90-130 µs of p50 in ``tools/bench_dcts.py``.
         dependent_row_tolerance: A row counts as a combination of the task rows when its
             distance to their span is at most this fraction of its norm.
         singularity: Smooth inversion of the projected inertia for IWIS tasks (eq. 2.36-2.38).
@@ -240,6 +242,7 @@ class DCTSSolver(QPSolverBase):
         self._gamma = np.zeros(m)
         self.folded = np.zeros(m, dtype=bool)
         """Per constraint row, True when the last cycle passed it as a bound on ``s``."""
+        self._folded_any = False
         for j in range(p):
             qp.C[n + m + j, n + j] = 1.0
             qp.l[n + m + j] = s_lo
@@ -308,19 +311,33 @@ class DCTSSolver(QPSolverBase):
         else:
             np.multiply(snap.M, 2.0 * gam, out=Hq)
             np.multiply(snap.nu, 2.0 * gam, out=gq)
+        if self._folded_any:  # the last cycle tightened the box of s: back to [s_min, 1]
+            self._s_l[:] = self._s_lo
+            self._s_u[:] = 1.0
+            self.folded[:] = False
+            self._folded_any = False
         self._fill_inequalities(qp, None, snap.M)
-        if self._fold:
-            self._fold_dependent_rows()
         diag = self.result.diag
         self.relaxed_active = False
         try:
             x = qp.solve()
         except SolverError as exc:
-            if self.relaxed is None:
-                raise
             self.qp_us += qp.solve_us
             diag.iterations += qp.iterations
-            return self._solve_relaxed(snap, self.relaxed, str(exc))
+            folded: FloatArray | None = None
+            if self._fold and self._fold_dependent_rows():
+                # The same problem with the limits on the tasks' own coordinates as bounds on s.
+                try:
+                    folded = qp.solve()
+                except SolverError:
+                    folded = None
+                self.qp_us += qp.solve_us
+                diag.iterations += qp.iterations
+            if folded is None:
+                if self.relaxed is None:
+                    raise
+                return self._solve_relaxed(snap, self.relaxed, str(exc))
+            x = folded
         self.qp_us += qp.solve_us
         diag.iterations += qp.iterations
         np.copyto(self.scaling, x[n : n + p])
@@ -330,7 +347,7 @@ class DCTSSolver(QPSolverBase):
             sc[i] = x[n + j]
         return x[:n]
 
-    def _fold_dependent_rows(self) -> None:
+    def _fold_dependent_rows(self) -> bool:
         """Pass constraint rows that are combinations of the task rows as bounds on ``s``.
 
         With the task equalities ``A_q q̈_τ + A_s s = b`` (``A_q`` of full row rank), a row
@@ -341,15 +358,15 @@ class DCTSSolver(QPSolverBase):
         Other rows, a row whose bound would empty the box, and cycles with a lost task direction
         (``A_q`` rank deficient) are left as they are. The problem is unchanged; the rows'
         activity is still reported from ``J_c q̈_τ`` (`_mark_active`).
+
+        Returns:
+            True when a row was folded (the QP buffers changed).
         """
         n, m = self.nv, self.rows.m
         qp = self.qp
         s_l, s_u = self._s_l, self._s_u
-        s_l[:] = self._s_lo
-        s_u[:] = 1.0
-        self.folded[:] = False
         if self.rank_loss:
-            return
+            return False
         Aq = qp.A[:, :n]
         Cr = self.rows.J
         np.dot(Aq, Aq.T, out=self._K)
@@ -366,7 +383,7 @@ class DCTSSolver(QPSolverBase):
         # Rows with a finite bound only (an inactive row needs nothing).
         cand = np.flatnonzero((self._perp2 <= self._cn2) & (np.isfinite(lo) | np.isfinite(hi)))
         if not cand.size or not math.isfinite(float(Kinv[0, 0])):
-            return
+            return False
         np.dot(self._coef.T, qp.A[:, n:], out=self._beta)
         np.negative(self._beta, out=self._beta)
         np.dot(self._coef.T, qp.b, out=self._gamma)
@@ -395,6 +412,8 @@ class DCTSSolver(QPSolverBase):
             s_l[j], s_u[j] = new_l, new_u
             lo[r], hi[r] = -math.inf, math.inf
             self.folded[r] = True
+        self._folded_any = bool(self.folded.any())
+        return self._folded_any
 
     def _solve_relaxed(self, snap: ModelSnapshot, rq: DenseQP, reason: str) -> FloatArray:
         """The cycle's tasks as priority-weighted least squares under the same limits.

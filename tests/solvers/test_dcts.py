@@ -366,16 +366,16 @@ def test_scaling_factor_follows_an_acceleration_limit_along_the_task(
     print(f"bound {bound}: s = {min(1.0, bound)}, angles to ẍ [rad]: {np.round(angles, 9).tolist()}")
 
 
-@pytest.mark.parametrize("fold", [True, False])
+@pytest.mark.parametrize(("fold", "recheck"), [(True, False), (False, True)])
 def test_limit_along_the_task_just_short_of_binding_is_solved_exactly(
-    model: RobotModel, rng: np.random.Generator, fold: bool
+    model: RobotModel, rng: np.random.Generator, fold: bool, recheck: bool
 ) -> None:
-    """``bound = 1.001``: the row and ``s <= 1`` are dependent through the task rows. Folded into
-    the box of ``s`` (default) ProxSuite never sees the degenerate pair; unfolded, ProxSuite 0.8.0
-    reports the feasible problem primal infeasible and `DenseQP`'s recheck solves it. Either way
-    ``s = 1`` exactly and the torque is the projector's."""
+    """``bound = 1.001``: the row and ``s <= 1`` are dependent through the task rows, and
+    ProxSuite 0.8.0 reports the feasible problem primal infeasible. Each remedy alone solves it
+    exactly: `DenseQP`'s recheck of the verdict, or the retry with the row folded into the box of
+    ``s``. Either way ``s = 1`` exactly, no fallback, and the torque is the projector's."""
     task = FrameTask("position", "tcp", [0, 1, 2], 7)
-    rechecks = 0
+    rechecked = folded = 0
     for _ in range(5):
         q, dq = random_state(model, rng)
         snap = model.update(q, 0.2 * dq)
@@ -384,15 +384,22 @@ def test_limit_along_the_task_just_short_of_binding_is_solved_exactly(
         norm = float(np.linalg.norm(task.ddx))
         u = task.ddx / norm
         box = FixedBox("along", (u @ fs.J[:3])[None, :], [-np.inf], [1.001 * norm - float(u @ fs.dJdq[:3])])
-        cfg = DCTSConfig(torque_max=300.0, fold_dependent_rows=fold)
+        cfg = DCTSConfig.model_validate(
+            {
+                "torque_max": 300.0,
+                "fold_dependent_rows": fold,
+                "qp": {"eps_abs": 1e-10, "max_iter": 40, "recheck_infeasible": recheck},
+            }
+        )
         solver = DCTSSolver(7, [task], [box], config=cfg)
         res = solver.solve(snap, 0.0, DT, ZERO)
         assert not solver.relaxed_active
-        assert bool(solver.folded[0]) == fold
         assert res.diag.scaling[0] == pytest.approx(1.0, abs=1e-9)
         assert not res.diag.active[0]
         ref, _ = algorithm1(snap, [task])
         assert rel(res.tau, ref, snap) <= 1e-6
-        rechecks += solver.qp.rechecks
         assert solver.qp.rechecks == solver.qp.false_verdicts
-    print(f"fold {fold}: ProxSuite infeasibility verdicts rechecked and solved: {rechecks} of 5")
+        rechecked += solver.qp.false_verdicts
+        folded += int(solver.folded[0])
+    assert (rechecked if recheck else folded) == 5
+    print(f"fold {fold}, recheck {recheck}: verdicts rechecked and solved {rechecked}, folded {folded} of 5")
