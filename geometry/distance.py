@@ -10,9 +10,14 @@ the static obstacles, and a fixed list of pairs. Its FCL objects are built once;
    spheres (centre: segment midpoint or box centre; radius: half length + radius, or the half
    diagonal), ``‖c_i - c_j‖ - r_i - r_j``. Pairs whose bound exceeds ``cutoff`` are out of range
    and cost nothing more; only the capsules of the remaining pairs get their FCL transform.
-3. **Narrow phase**: capsule-capsule and capsule-sphere pairs (a sphere is an FCL capsule of length
-   0) call ``fcl.distance``, whose capsule-capsule routine is exact and signed (checked against an
-   independent segment-segment solution in ``tests/geometry``). Capsule-box pairs do not use FCL:
+3. **Narrow phase** (``narrow_phase``): capsule-capsule and capsule-sphere pairs (a sphere is a
+   capsule of length 0). ``fcl``: ``fcl.distance`` per pair, whose capsule-capsule routine is exact
+   and signed. ``batch``: the same exact solution for all near pairs at once in a few array
+   operations (the segments' nearest points from the clamped normal equations: the interior
+   stationary point, clamped to the unit square along the boundary edge it leaves by; then the
+   surface points ``c ± r n`` along the centre line ``n``), without FCL's per-pair Python calls
+   and transforms. Both are checked against an independent segment-segment solution in
+   ``tests/geometry`` and agree with each other to 1e-9 m. Capsule-box pairs do not use FCL:
    python-fcl 0.7 runs GJK/EPA for them, measured here off by up to 2e-5 m in distance, 1.5 mm in
    the nearest points and 5 cm in penetration depth on random poses; they use the exact
    segment-box minimisation of `service.constraints.analytic_obstacles` instead.
@@ -41,7 +46,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import fcl
 import numpy as np
@@ -59,7 +64,7 @@ from geometry.shapes import (
 from service.config.base import AngleList, StrictModel, resolve_file
 from service.constraints.analytic_obstacles import _segment_box_nearest, box_nearest, rpy_matrix
 from service.constraints.critical_point import CriticalPoint
-from service.errors import ConfigError, PhriError
+from service.errors import ConfigError, PhriError, check_shape
 from service.model.snapshot import FloatArray, ModelSnapshot
 
 
@@ -131,12 +136,14 @@ class SceneConfig(StrictModel):
         obstacles: Static or moving obstacles (names unique, distinct from robot names).
         cutoff: Pairs farther apart than this are out of range (no critical point) [m].
         broad_phase: Skip pairs whose bounding-sphere lower bound exceeds ``cutoff``.
+        narrow_phase: ``fcl`` (python-fcl per pair) or ``batch`` (all capsule pairs at once).
     """
 
     robots: list[SceneRobotConfig] = Field(min_length=1)
     obstacles: list[StaticObstacleConfig] = Field(default_factory=list)
     cutoff: float = Field(default=0.3, gt=0.0)
     broad_phase: bool = True
+    narrow_phase: Literal["fcl", "batch"] = "fcl"
 
     @model_validator(mode="after")
     def _names(self) -> SceneConfig:
@@ -175,6 +182,20 @@ class _Robot:
     row_obstacle: Any = None
 
 
+class _RowWork:
+    """Scratch of `CollisionScene.write_rows` for one robot's ``m`` rows."""
+
+    def __init__(self, swapped: Any) -> None:
+        m = len(swapped)
+        self.shape_out = (m, 12)
+        self.sw = np.asarray(swapped, dtype=bool)[:, None]
+        self.ok = np.zeros(m, dtype=bool)
+        self.p = np.zeros((m, 2, 3))
+        self.tw = np.zeros((m, 6))
+        self.r = np.zeros((m, 3))
+        self.c = np.zeros((m, 3))
+
+
 @dataclass(slots=True)
 class _Row:
     name: str
@@ -199,6 +220,7 @@ class CollisionScene:
         self.cfg = cfg
         self.cutoff = float(cfg.cutoff)
         self.broad_phase = bool(cfg.broad_phase)
+        self.batch = cfg.narrow_phase == "batch"
         self._robots: list[_Robot] = []
         caps: list[tuple[int, LinkCapsule]] = []
         for k, rc in enumerate(cfg.robots):
@@ -266,6 +288,11 @@ class CollisionScene:
             rob.row_swapped = np.array([r.swapped for r in rob_rows], dtype=bool)
             rob.row_obstacle = np.array([r.obstacle for r in rob_rows], dtype=np.intp)
             rob.link_v = np.zeros((len(rob.links), 6))
+        self._rowbuf = {rob.name: _RowWork(rob.row_swapped) for rob in self._robots}
+        self._pair_cap = ~self._pair_box
+        self._pair_list = list(zip(self._pi.tolist(), self._pj.tolist(), self._pair_box.tolist(),
+                                   strict=True))
+        self._cap_near = np.zeros(npair, dtype=bool)
         bi = np.flatnonzero(self._pair_box)
         self._box_g = bi
         self._box_i = self._pi[bi]
@@ -465,23 +492,76 @@ class CollisionScene:
             np.less_equal(lb, self.cutoff, out=near)
         else:
             near[:] = True
-        self._place_capsules(near)
         dist, pts = self._dist, self._pts
-        fcl_objs, box = self._fcl, self._pair_box
+        if self.batch:
+            np.logical_and(near, self._pair_cap, out=self._cap_near)
+            sel = np.flatnonzero(self._cap_near)
+            if sel.size:
+                self._segments(sel)
+            if self._box_g.size:
+                for g in self._box_g[near[self._box_g]].tolist():
+                    dist[g] = self._capsule_box(int(pi[g]), int(pj[g]), pts[g])
+            np.less_equal(dist, self.cutoff, out=self._valid)
+            self._valid &= near
+            return
+        self._place_capsules(near)
+        fcl_objs = self._fcl
         req, res = self._request, self._result
         big = 1.7976931348623157e308
         distance = fcl.distance
+        pairs = self._pair_list
         for g in np.flatnonzero(near).tolist():
-            i, k = int(pi[g]), int(pj[g])
-            if box[g]:
+            i, k, is_box = pairs[g]
+            if is_box:
                 dist[g] = self._capsule_box(i, k, pts[g])
                 continue
             res.min_distance = big
             dist[g] = distance(fcl_objs[i], fcl_objs[k], req, res)
-            pts[g, 0] = res.nearest_points[0]
-            pts[g, 1] = res.nearest_points[1]
+            pts[g] = res.nearest_points
         np.less_equal(dist, self.cutoff, out=self._valid)
         self._valid &= near
+
+    def _segments(self, sel: Any) -> None:
+        """Batch narrow phase: exact capsule-capsule distances and surface points of pairs ``sel``."""
+        i, k = self._pi[sel], self._pj[sel]
+        e = self._ends
+        p1, p2 = e[i, 0], e[k, 0]
+        d1, d2 = e[i, 1] - p1, e[k, 1] - p2
+        r = p1 - p2
+        a = np.einsum("ij,ij->i", d1, d1)
+        b = np.einsum("ij,ij->i", d1, d2)
+        c = np.einsum("ij,ij->i", d1, r)
+        ee = np.einsum("ij,ij->i", d2, d2)
+        f = np.einsum("ij,ij->i", d2, r)
+        pa, pe = a <= 1e-18, ee <= 1e-18  # point segments (spheres)
+        a_ = np.where(pa, 1.0, a)
+        e_ = np.where(pe, 1.0, ee)
+        den = a * ee - b * b
+        par = den <= 1e-12 * a_ * e_  # parallel (or a point): any s; start at s = 0
+        s = np.where(par, 0.0, np.clip((b * f - c * ee) / np.where(par, 1.0, den), 0.0, 1.0))
+        t = np.where(pe, 0.0, (b * s + f) / e_)
+        # t outside [0, 1]: clamp it and take the s nearest to that end of segment 2
+        lo, hi = t < 0.0, t > 1.0
+        s = np.where(lo, np.clip(-c / a_, 0.0, 1.0), np.where(hi, np.clip((b - c) / a_, 0.0, 1.0), s))
+        s = np.where(pe, np.clip(-c / a_, 0.0, 1.0), s)  # segment 2 a point: project it on segment 1
+        s = np.where(pa, 0.0, s)
+        t = np.where(pa, np.where(pe, 0.0, np.clip(f / e_, 0.0, 1.0)), np.clip(t, 0.0, 1.0))
+        c1 = p1 + s[:, None] * d1
+        c2 = p2 + t[:, None] * d2
+        gap = c2 - c1
+        n = np.sqrt(np.einsum("ij,ij->i", gap, gap))
+        crossing = n <= 1e-12  # axes meet: no direction; take one normal to segment 1
+        if crossing.any():
+            ax = np.where(pa[crossing, None], (0.0, 0.0, 1.0), d1[crossing])
+            other = np.where(np.abs(ax[:, :1]) < 0.9 * np.linalg.norm(ax, axis=1, keepdims=True),
+                             (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
+            gap[crossing] = np.cross(ax, other)
+            n[crossing] = np.sqrt(np.einsum("ij,ij->i", gap[crossing], gap[crossing]))
+        u = gap / n[:, None]
+        r1, r2 = self._radius[i], self._radius[k]
+        self._dist[sel] = np.where(crossing, 0.0, n) - r1 - r2
+        self._pts[sel, 0] = c1 + r1[:, None] * u
+        self._pts[sel, 1] = c2 - r2[:, None] * u
 
     def _place_capsules(self, near: Any) -> None:
         """Set the FCL transforms of the robot capsules used by the near pairs."""
@@ -534,34 +614,69 @@ class CollisionScene:
         op = np.where(sw[:, None], p[:, 0], p[:, 1])
         return self._dist[g].copy(), rp, op, self._valid[g].copy()
 
+    def write_rows(self, robot: str, out: FloatArray) -> FloatArray:
+        """The last `update`'s rows of ``robot`` as message rows, in its base frame, into ``out``.
+
+        Row layout (`geometry.messages`): valid (1/0), distance [m], timestamp [s] (the oldest of
+        the two states used), robot point (3) [m], obstacle point (3) [m], obstacle point velocity
+        (3) [m/s]; rows out of range are all zero. Vectorised over the rows (no Python per row):
+        the per-cycle path of the geometry process.
+
+        Args:
+            robot: Robot name.
+            out: Shape (m, 12), written in place.
+
+        Returns:
+            ``out``.
+        """
+        rob = self._robot(robot)
+        w = self._rowbuf[rob.name]
+        check_shape(f"rows of {robot}", out, w.shape_out)
+        g, o = rob.row_pair, rob.row_obstacle
+        np.take(self._valid, g, out=w.ok)
+        np.take(self._pts, g, axis=0, out=w.p)
+        x_r, x_o, v = out[:, 3:6], out[:, 6:9], out[:, 9:12]
+        # robot side: point 0 unless the robot's capsule is the pair's second object
+        np.copyto(x_r, w.p[:, 0])
+        np.copyto(x_r, w.p[:, 1], where=w.sw)
+        np.copyto(x_o, w.p[:, 1])
+        np.copyto(x_o, w.p[:, 0], where=w.sw)
+        np.take(self._twist, o, axis=0, out=w.tw)
+        np.take(self._origin, o, axis=0, out=w.r)
+        np.subtract(x_o, w.r, out=w.r)
+        om, r = w.tw[:, 3:], w.r  # v = v_o + ω × r
+        np.copyto(v, w.tw[:, :3])
+        v[:, 0] += om[:, 1] * r[:, 2] - om[:, 2] * r[:, 1]
+        v[:, 1] += om[:, 2] * r[:, 0] - om[:, 0] * r[:, 2]
+        v[:, 2] += om[:, 0] * r[:, 1] - om[:, 1] * r[:, 0]
+        if not rob.identity_base:
+            x_r -= rob.p
+            np.matmul(x_r, rob.R, out=w.c)
+            x_r[...] = w.c
+            x_o -= rob.p
+            np.matmul(x_o, rob.R, out=w.c)
+            x_o[...] = w.c
+            np.matmul(v, rob.R, out=w.c)
+            v[...] = w.c
+        np.take(self._time, o, out=out[:, 2])
+        np.minimum(out[:, 2], rob.t, out=out[:, 2])
+        np.take(self._dist, g, out=out[:, 1])
+        out[:, 0] = w.ok
+        out[~w.ok] = 0.0
+        return out
+
     def critical_points(self, robot: str) -> list[CriticalPoint | None]:
         """Critical points of every row of ``robot`` from the last `update`, in its base frame.
 
         ``None`` for rows out of range (farther than ``cutoff``). Each point's timestamp is the
-        oldest of the states it was computed from. The arrays are new every call.
+        oldest of the states it was computed from. The arrays are new every call (the values of
+        `write_rows`).
         """
         rob = self._robot(robot)
         rows = self._rows[rob.name]
-        ok = self._valid[rob.row_pair]
-        g = rob.row_pair[ok]
-        sw = rob.row_swapped[ok]
-        o = rob.row_obstacle[ok]
-        p = self._pts[g]
-        x_r = np.where(sw[:, None], p[:, 1], p[:, 0])
-        x_o = np.where(sw[:, None], p[:, 0], p[:, 1])
-        tw, r = self._twist[o], x_o - self._origin[o]
-        w = tw[:, 3:]
-        v = tw[:, :3].copy()
-        v[:, 0] += w[:, 1] * r[:, 2] - w[:, 2] * r[:, 1]
-        v[:, 1] += w[:, 2] * r[:, 0] - w[:, 0] * r[:, 2]
-        v[:, 2] += w[:, 0] * r[:, 1] - w[:, 1] * r[:, 0]
-        if not rob.identity_base:
-            x_r = (x_r - rob.p) @ rob.R
-            x_o = (x_o - rob.p) @ rob.R
-            v = v @ rob.R
-        t = np.minimum(self._time[o], rob.t).tolist()
-        d = self._dist[g].tolist()
+        vals = self.write_rows(robot, np.zeros((len(rows), 12)))
         out: list[CriticalPoint | None] = [None] * len(rows)
-        for k, i in enumerate(np.flatnonzero(ok).tolist()):
-            out[i] = CriticalPoint(rows[i].frame, x_r[k], x_o[k], v[k], d[k], t[k])
+        for i in np.flatnonzero(vals[:, 0]).tolist():
+            r = vals[i]
+            out[i] = CriticalPoint(rows[i].frame, r[3:6], r[6:9], r[9:12], float(r[1]), float(r[2]))
         return out

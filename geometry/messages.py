@@ -120,6 +120,20 @@ class CriticalPointsEncoder:
         return bytes(self.buf)
 
 
+    def finish(self, *, seq: int, stamp_ns: int, cycle: int, t_state: float, time_shift: float,
+               compute_us: float, near: int, rejected: int) -> bytes:
+        """Encode the rows already written into `rows` (e.g. by `CollisionScene.write_rows`).
+
+        ``time_shift`` [s] is added to the timestamps of the valid rows.
+        """
+        pack_header(self.buf, MessageType.CRITICAL_POINTS, self.robot_id, 0, seq, stamp_ns)
+        _FIXED.pack_into(self.buf, HEADER_SIZE, self.m, 0, cycle, t_state, compute_us, near, rejected)
+        if time_shift != 0.0 and self.m:
+            ts = self.rows[:, 2]
+            np.add(ts, time_shift * self.rows[:, 0], out=ts)
+        return bytes(self.buf)
+
+
 def decode_critical_points(data: bytes | bytearray | memoryview, *, m: int | None = None,
                            robot_id: int | None = None) -> CriticalPointsMessage:
     """Decode and validate a critical-points message.

@@ -112,6 +112,8 @@ class GeometryNode:
         self.scene = load_scene(cell)
         self.stats = DecodeStats()
         self.compute = TimingLog(keep_all=compute_log is not None)
+        self.stages = {k: TimingLog() for k in ("kinematics", "scene", "rows")}
+        """Compute time of the cycle's stages [µs]: robot models, `CollisionScene.update`, rows."""
         self.robots: dict[str, _RobotState] = {}
         for name in self.scene.robots:
             setup = load_robot_setup(cell, name)
@@ -141,6 +143,7 @@ class GeometryNode:
             "pairs": self.scene.pair_count,
             "near_pairs": self.scene.near_count,
             "compute_us": self.compute.summary(),
+            "stages_us": {k: v.summary() for k, v in self.stages.items()},
             "robots": {n: {"seq": rs.seq, "t": rs.t, "rows": rs.encoder.m, "published": rs.published}
                        for n, rs in self.robots.items()},
             "decode": {"accepted": self.stats.accepted, "rejected": dict(self.stats.rejected)},
@@ -203,8 +206,8 @@ class GeometryNode:
                 q = np.array(rs.setup.scenario.initial.q, dtype=float)
                 states[name] = rs.model.update(q, np.zeros(rs.model.nv), 0.0)
             self.scene.update(states)
-            for name in self.robots:
-                self.scene.critical_points(name)
+            for name, rs in self.robots.items():
+                self.scene.write_rows(name, rs.encoder.rows)
 
     def _take(self, name: str, data: bytes, now: float) -> None:
         rs = self.robots[name]
@@ -280,22 +283,29 @@ class GeometryNode:
         for name, rs in self.robots.items():
             t = rs.t if lockstep else rs.arrival
             states[name] = rs.model.update(rs.q, rs.velocity.value, t)
+        t1 = time.perf_counter()
         self.scene.update(states)
-        points = {name: self.scene.critical_points(name) for name in self.robots}
-        compute_us = (time.perf_counter() - t0) * 1e6
+        t2 = time.perf_counter()
+        for name, rs in self.robots.items():
+            if any(rs is a for a in answer):
+                self.scene.write_rows(name, rs.encoder.rows)
+        t3 = time.perf_counter()
+        compute_us = (t3 - t0) * 1e6
+        self.stages["kinematics"].add((t1 - t0) * 1e6)
+        self.stages["scene"].add((t2 - t1) * 1e6)
+        self.stages["rows"].add((t3 - t2) * 1e6)
         self.compute.add(compute_us)
         self.cycles += 1
         self.last_seq = next(iter(self.robots.values())).seq
         near = self.scene.near_count
         rejected = sum(self.stats.rejected.values())
         stamp = time.monotonic_ns()
-        for name, rs in self.robots.items():
+        for rs in self.robots.values():
             if not any(rs is a for a in answer):
                 continue
             rs.fresh = False
             shift = 0.0 if lockstep else rs.t - rs.arrival
-            payload = rs.encoder.encode(points[name], seq=rs.seq, stamp_ns=stamp, cycle=self.cycles,
-                                        t_state=rs.t, time_shift=shift, compute_us=compute_us,
-                                        near=near, rejected=rejected)
+            payload = rs.encoder.finish(seq=rs.seq, stamp_ns=stamp, cycle=self.cycles, t_state=rs.t,
+                                        time_shift=shift, compute_us=compute_us, near=near, rejected=rejected)
             rs.publisher.put(payload)
             rs.published += 1

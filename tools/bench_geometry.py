@@ -1,80 +1,200 @@
-"""Benchmark of the geometry cycle: two iiwa 14 (bases 0.7 m apart along y) and a table.
+"""Benchmark of the geometry cycle: two iiwa 14 (bases 0.7 m apart along y, all link pairs) and a table.
 
-Per cycle: `CollisionScene.update` (placement, broad phase, FCL / exact narrow phase) and the
-critical points of robot 1 (all 64 link pairs with robot 2 plus 5 with the table). Both arms move
-from the thesis's start pose q0 = [0, π/9, 0, -π/2, 0, π/2, 0] towards each other (joint 1 turned
-towards the other base, the elbow stretched) and back, so the cycles mix far and close poses.
-The robots' pinocchio snapshots are computed outside the timed region.
+One cycle is what the geometry process computes per cycle (`geometry.node.GeometryNode._cycle`):
+both robots' kinematics (`RobotModel.update`), `CollisionScene.update` (placement, broad phase,
+narrow phase), robot 1's rows written into its message buffer (`CollisionScene.write_rows`) and
+the message encoded. Robot 1's rows: all 64 pairs of its links with robot 2's, plus 5 with the
+table. Both arms move from the thesis's start pose q0 = [0, π/9, 0, -π/2, 0, π/2, 0] towards each
+other (joint 1 turned towards the other base, the elbow stretched) and back, so the cycles mix
+far and close poses (down to penetration). Every combination of narrow phase (python-fcl per
+pair, or the batch solution) and broad phase (on/off) is timed; the results of the variants are
+compared (largest distance difference).
 
-    .venv/bin/python tools/bench_geometry.py [--cycles 4000] [--cutoff 0.3]
+    .venv/bin/python tools/bench_geometry.py [--cycles 4000] [--cutoff 0.3] [--cpu 1] [--rt 50]
+    .venv/bin/python tools/bench_geometry.py --cell-log geometry_us.npy  # a cell run's compute log
+
+``--cell-log`` summarises the per-cycle compute times a geometry process wrote with
+``phri geometry ... --compute-log`` (e.g. tests/cell/test_two_robots.py's runs), the same cycle
+measured inside a running cell. ``--cell MODE`` runs the two-iiwa cell (configs/cells/two_iiwa.yaml,
+fresh loopback ports, no security) in ``lockstep`` or ``realtime`` for ``--cell-cycles`` of robot
+1 and reports its geometry process's cycle (and the drivers' missed replies);
+``--geometry-rt PRIO`` runs that process under SCHED_FIFO.
+
+    .venv/bin/python tools/bench_geometry.py --cell lockstep [--cell-cycles 3000] [--geometry-rt 50]
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import json
 import math
+import os
+import socket
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from geometry.distance import SceneConfig
+from geometry.messages import CriticalPointsEncoder
 from service.config.robot import load_robot_config
 from service.model.robot_model import RobotModel
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _summary(us: np.ndarray) -> str:
+    return (f"p50={np.percentile(us, 50):.0f} us  p99={np.percentile(us, 99):.0f} us  "
+            f"max={us.max():.0f} us  (n={us.size})")
+
+
+def _port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sk:
+        sk.bind(("127.0.0.1", 0))
+        return int(sk.getsockname()[1])
+
+
+def run_cell(mode: str, cycles: int, geometry_rt: int | None) -> None:
+    """Run the two-iiwa cell's processes and summarise its geometry process's compute times."""
+    src = ROOT / "configs/cells/two_iiwa.yaml"
+    with tempfile.TemporaryDirectory(prefix="bench_geometry_") as tmp:
+        folder = Path(tmp)
+        cell = yaml.safe_load(src.read_text(encoding="utf-8"))
+        cell["timing"]["mode"] = mode
+        cell["security"] = {"mode": "off"}
+        for r in cell["robots"]:
+            r["scenario"] = str(src.parent / r["scenario"])
+            r["driver"] = {"listen": [f"tcp/127.0.0.1:{_port()}"]}
+            r["controller"] = {"listen": [f"tcp/127.0.0.1:{_port()}"]}
+        cell["geometry"]["scene"] = str(src.parent / cell["geometry"]["scene"])
+        cell["geometry"]["process"] = {"listen": [f"tcp/127.0.0.1:{_port()}"], "rt_priority": geometry_rt}
+        cell["monitor"]["process"] = {"listen": [f"tcp/127.0.0.1:{_port()}"]}
+        path = folder / "cell.yaml"
+        path.write_text(yaml.safe_dump(cell, sort_keys=False), encoding="utf-8")
+        procs: list[subprocess.Popen[bytes]] = []
+
+        def start(name: str, *args: str) -> subprocess.Popen[bytes]:
+            log = (folder / f"{name}.log").open("wb")
+            p = subprocess.Popen([sys.executable, "-m", "service.cli", *args], stdout=log,
+                                 stderr=subprocess.STDOUT, start_new_session=True)
+            procs.append(p)
+            return p
+
+        try:
+            d1 = start("r1.driver", "driver", str(path), "--robot", "r1", "--cycles", str(cycles),
+                       "--summary", str(folder / "r1.driver.json"))
+            start("r2.driver", "driver", str(path), "--robot", "r2", "--cycles", str(cycles + 2000))
+            geo = start("geometry", "geometry", str(path), "--compute-log", str(folder / "geo_us.npy"),
+                        "--summary", str(folder / "geometry.json"))
+            for r in ("r1", "r2"):
+                start(f"{r}.controller", "controller", str(path), "--robot", r)
+            d1.wait(timeout=600)
+        finally:
+            for p in reversed(procs):
+                if p.poll() is None:
+                    p.terminate()
+            for p in procs:
+                try:
+                    p.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+        us = np.load(folder / "geo_us.npy")
+        us = us[us.size // 10:]
+        drv = json.loads((folder / "r1.driver.json").read_text())
+        status = json.loads((folder / "geometry.json").read_text())
+        print(f"cell {mode} (geometry rt_priority {geometry_rt}): geometry cycle {_summary(us)}; "
+              f"geometry cycles {status['cycles']}, robot 1: {drv.get('commanding_cycles')} commanding "
+              f"cycles, {drv.get('missed')} missed replies; geometry process exit code {geo.returncode}")
+        stages = {k: (round(v["p50"]), round(v["p99"])) for k, v in status["stages_us"].items()}
+        print(f"  stages (p50, p99) [us]: {stages}")
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--cycles", type=int, default=4000)
     ap.add_argument("--cutoff", type=float, default=0.3)
+    ap.add_argument("--cpu", type=int, default=None, help="pin the benchmark to this CPU")
+    ap.add_argument("--rt", type=int, default=None, help="run under SCHED_FIFO at this priority (1-99)")
+    ap.add_argument("--cell-log", type=Path, default=None, help="summarise a geometry compute log (.npy)")
+    ap.add_argument("--cell", choices=("lockstep", "realtime"), default=None, help="run the two-iiwa cell")
+    ap.add_argument("--cell-cycles", type=int, default=3000)
+    ap.add_argument("--geometry-rt", type=int, default=None,
+                    help="SCHED_FIFO priority of the geometry process")
     args = ap.parse_args()
+    if args.cell is not None:
+        run_cell(args.cell, args.cell_cycles, args.geometry_rt)
+        return
+    if args.cell_log is not None:
+        us = np.load(args.cell_log)
+        us = us[us.size // 10:]
+        print(f"cell geometry cycle ({args.cell_log}): {_summary(us)}")
+        return
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})
+    if args.rt is not None:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt))
     urdf = str(ROOT / "configs/robots/iiwa14/iiwa14.urdf")
     rc = load_robot_config(ROOT / "configs/robots/iiwa14/robot.yaml")
     q0 = np.array([0.0, math.pi / 9, 0.0, -math.pi / 2, 0.0, math.pi / 2, 0.0])
     n = args.cycles
     s = 0.5 - 0.5 * np.cos(np.linspace(0.0, 2.0 * np.pi, n))  # 0 -> 1 -> 0
     reach = np.array([0.45, 0.45, 0.0, 0.9, 0.0, -0.6, 0.0])
-    for broad in (True, False):
-        cfg = SceneConfig.model_validate({
-            "robots": [
-                # links 0-2 cannot reach the table top (link 2's capsule stays 0.11 m above it)
-                {"name": "r1", "urdf": urdf,
-                 "exclude": [["iiwa_link_0", "table"], ["iiwa_link_1", "table"], ["iiwa_link_2", "table"]]},
-                {"name": "r2", "urdf": urdf, "base_position": [0.0, 0.7, 0.0], "avoid": []},
-            ],
-            "obstacles": [{"kind": "box", "name": "table", "center": [0.3, 0.35, -0.03],
-                           "size": [1.6, 1.6, 0.06]}],
-            "cutoff": args.cutoff, "broad_phase": broad,
-        })
-        scene = cfg.build()
-        m1 = RobotModel(rc, frames=scene.frames("r1"))
-        m2 = RobotModel(rc, frames=scene.frames("r2"))
-        dq = np.zeros(7)
-        times = np.zeros(n)
-        near = np.zeros(n)
-        dmin, dpair = np.inf, ""
-        gc.disable()
-        for k in range(n):
-            q1 = q0 + s[k] * reach
-            q2 = q0 - s[k] * reach * np.array([1, -1, 1, -1, 1, -1, 1])
-            states = {"r1": m1.update(q1, dq, k * 1e-3), "r2": m2.update(q2, dq, k * 1e-3)}
-            t0 = time.perf_counter()
-            scene.update(states)
-            cps = scene.critical_points("r1")
-            times[k] = time.perf_counter() - t0
-            near[k] = scene.near_count
-            for name, c in zip(scene.pair_names("r1"), cps, strict=True):
-                if c is not None and c.distance < dmin:
-                    dmin, dpair = c.distance, name
-        gc.enable()
-        us = times[n // 10:] * 1e6
-        print(f"broad_phase={broad!s:5}  pairs={scene.pair_count}  rows(r1)={len(cps)}  "
-              f"near pairs mean={near.mean():.1f} max={near.max():.0f}  "
-              f"p50={np.percentile(us, 50):.0f} us  p99={np.percentile(us, 99):.0f} us  "
-              f"max={us.max():.0f} us  min distance={dmin:.4f} m ({dpair})")
+    mirror = np.array([1, -1, 1, -1, 1, -1, 1])
+    qs = [(q0 + s[k] * reach, q0 - s[k] * reach * mirror) for k in range(n)]
+    dq = np.zeros(7)
+    reference: np.ndarray | None = None
+    for narrow in ("fcl", "batch"):
+        for broad in (True, False):
+            cfg = SceneConfig.model_validate({
+                "robots": [
+                    # links 0-2 cannot reach the table top (link 2's capsule stays 0.11 m above it)
+                    {"name": "r1", "urdf": urdf,
+                     "exclude": [["iiwa_link_0", "table"], ["iiwa_link_1", "table"],
+                                 ["iiwa_link_2", "table"]]},
+                    {"name": "r2", "urdf": urdf, "base_position": [0.0, 0.7, 0.0], "avoid": []},
+                ],
+                "obstacles": [{"kind": "box", "name": "table", "center": [0.3, 0.35, -0.03],
+                               "size": [1.6, 1.6, 0.06]}],
+                "cutoff": args.cutoff, "broad_phase": broad, "narrow_phase": narrow,
+            })
+            scene = cfg.build()
+            models = {"r1": RobotModel(rc, frames=scene.frames("r1")),
+                      "r2": RobotModel(rc, frames=scene.frames("r2"))}
+            enc = {name: CriticalPointsEncoder(1, len(scene.pair_names(name))) for name in models}
+            times = np.zeros(n)
+            near = np.zeros(n)
+            dist = np.full((n, enc["r1"].m), np.inf)
+            gc.disable()
+            for k in range(n):
+                t0 = time.perf_counter()
+                states = {"r1": models["r1"].update(qs[k][0], dq, k * 1e-3),
+                          "r2": models["r2"].update(qs[k][1], dq, k * 1e-3)}
+                scene.update(states)
+                for name, e in enc.items():
+                    scene.write_rows(name, e.rows)
+                    e.finish(seq=k, stamp_ns=0, cycle=k, t_state=k * 1e-3, time_shift=0.0, compute_us=0.0,
+                             near=0, rejected=0)
+                times[k] = time.perf_counter() - t0
+                near[k] = scene.near_count
+                rows = enc["r1"].rows
+                dist[k] = np.where(rows[:, 0] == 1.0, rows[:, 1], np.inf)
+            gc.enable()
+            us = times[n // 10:] * 1e6
+            if reference is None:
+                reference = dist
+            ok = np.isfinite(reference) & np.isfinite(dist)
+            diff = float(np.abs(reference[ok] - dist[ok]).max(initial=0.0))
+            same = bool(np.array_equal(np.isfinite(reference), np.isfinite(dist)))
+            k_min = np.unravel_index(np.argmin(dist), dist.shape)
+            print(f"narrow={narrow:5} broad={broad!s:5} pairs={scene.pair_count} rows(r1)={enc['r1'].m} "
+                  f"near mean={near.mean():.1f} max={near.max():.0f}  {_summary(us)}  "
+                  f"min distance={dist[k_min]:.4f} m ({scene.pair_names('r1')[k_min[1]]}); "
+                  f"vs fcl+broad: max |Δd|={diff:.1e} m, same rows in range: {same}")
 
 
 if __name__ == "__main__":

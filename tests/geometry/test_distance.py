@@ -48,20 +48,32 @@ def world_segments(model: RobotModel, q: FloatArray, R_b: FloatArray, p_b: Float
 
 
 def check_capsules(x_r: FloatArray, x_o: FloatArray, d: float, a: Any, b: Any) -> None:
-    """Distance and nearest points against the analytic capsule-capsule solution."""
+    """Distance and nearest points against the analytic capsule-capsule solution.
+
+    Parallel segments have a continuum of nearest pairs: there the points must realise the
+    distance (their axis points ``x_r - r_a n``, ``x_o + r_b n`` lie on the segments).
+    """
     s, t = nearest_segment_points(a[0], a[1], b[0], b[1])
     gap = float(np.linalg.norm(t - s))
     n = (t - s) / gap
     assert d == pytest.approx(gap - a[2] - b[2], abs=TOL)
+    da, db = a[1] - a[0], b[1] - b[0]
+    parallel = np.linalg.norm(np.cross(da, db)) <= 1e-9 * np.linalg.norm(da) * np.linalg.norm(db)
+    if parallel:
+        m = (x_o - x_r) / np.linalg.norm(x_o - x_r) * (1.0 if d >= 0.0 else -1.0)
+        assert np.linalg.norm(point_segment(x_r - a[2] * m, a[0], a[1]) - (x_r - a[2] * m)) < TOL
+        assert np.linalg.norm(point_segment(x_o + b[2] * m, b[0], b[1]) - (x_o + b[2] * m)) < TOL
+        return
     np.testing.assert_allclose(x_r, s + a[2] * n, atol=TOL)
     np.testing.assert_allclose(x_o, t - b[2] * n, atol=TOL)
 
 
-def test_robot_robot_and_self_pairs_match_segment_segment(iiwa_cfg: RobotConfig) -> None:
+@pytest.mark.parametrize("narrow", ["fcl", "batch"])
+def test_robot_robot_and_self_pairs_match_segment_segment(iiwa_cfg: RobotConfig, narrow: str) -> None:
     R_b = pin.rpy.rpyToMatrix(0.0, 0.0, 0.4)
     scene = scene_of([iiwa("r1", self_collision=True, self_adjacent=2),
                       iiwa("r2", base_position=[0.1, 0.3, 0.05], base_rpy=[0.0, 0.0, 0.4], avoid=[])],
-                     cutoff=math.inf)
+                     cutoff=math.inf, narrow_phase=narrow)
     m1 = RobotModel(iiwa_cfg, frames=scene.frames("r1"))
     m2 = RobotModel(iiwa_cfg, frames=scene.frames("r2"))
     rng = np.random.default_rng(1)
@@ -83,7 +95,8 @@ def test_robot_robot_and_self_pairs_match_segment_segment(iiwa_cfg: RobotConfig)
     assert checked == 25 * len(names) and penetrating > 3
 
 
-def test_capsule_sphere_and_capsule_obstacles(iiwa_cfg: RobotConfig) -> None:
+@pytest.mark.parametrize("narrow", ["fcl", "batch"])
+def test_capsule_sphere_and_capsule_obstacles(iiwa_cfg: RobotConfig, narrow: str) -> None:
     rng = np.random.default_rng(2)
     obstacles: list[dict[str, Any]] = [
         {"kind": "sphere", "name": f"s{k}", "center": rng.uniform(-0.6, 0.6, 3).tolist(), "radius": 0.1}
@@ -92,7 +105,7 @@ def test_capsule_sphere_and_capsule_obstacles(iiwa_cfg: RobotConfig) -> None:
         {"kind": "capsule", "name": f"c{k}", "a": rng.uniform(-0.6, 0.6, 3).tolist(),
          "b": rng.uniform(-0.6, 0.6, 3).tolist(), "radius": 0.05} for k in range(4)
     ]
-    scene = scene_of([iiwa("r1")], obstacles, cutoff=math.inf)
+    scene = scene_of([iiwa("r1")], obstacles, cutoff=math.inf, narrow_phase=narrow)
     model = RobotModel(iiwa_cfg, frames=scene.frames("r1"))
     by_name = {o["name"]: o for o in obstacles}
     penetrating = 0
@@ -235,3 +248,39 @@ def test_rows_of_both_robots_share_one_pair_and_exclude_works() -> None:
     ex = scene_of([iiwa("r1", exclude=[("iiwa_link_0", "r2.iiwa_link_0")]), iiwa("r2", avoid=[])])
     assert "iiwa_link_0/r2.iiwa_link_0" not in ex.pair_names("r1") and len(ex.pair_names("r1")) == 63
     assert ex.pair_names("r2") == ()
+
+
+def test_batch_narrow_phase_and_message_rows_agree_with_fcl(iiwa_cfg: RobotConfig) -> None:
+    """Both narrow phases on the two-iiwa cell's scene with a table (broad phase on), and the
+    vectorised message rows against the per-point encoding."""
+    from geometry.messages import CriticalPointsEncoder
+
+    table = {"kind": "box", "name": "table", "center": [0.3, 0.35, -0.05], "size": [1.5, 1.5, 0.1]}
+    robots = [iiwa("r1", base_rpy=[0.0, 0.0, 0.3]), iiwa("r2", base_position=[0, 0.7, 0], avoid=[])]
+    f, b = (scene_of(robots, [table], cutoff=0.3, narrow_phase=n) for n in ("fcl", "batch"))
+    m1 = RobotModel(iiwa_cfg, frames=f.frames("r1"))
+    m2 = RobotModel(iiwa_cfg, frames=f.frames("r2"))
+    rng = np.random.default_rng(11)
+    m = len(f.pair_names("r1"))
+    ef, eb = CriticalPointsEncoder(1, m), CriticalPointsEncoder(1, m)
+    compared = 0
+    for k in range(30):
+        q1, q2 = random_q(m1, rng), random_q(m2, rng)
+        states = {"r1": m1.update(q1, rng.standard_normal(7), 0.01 * k),
+                  "r2": m2.update(q2, rng.standard_normal(7), 0.01 * k)}
+        f.update(states)
+        b.update(states)
+        for cf, cb in zip(f.critical_points("r1"), b.critical_points("r1"), strict=True):
+            assert (cf is None) == (cb is None)
+            if cf is not None and cb is not None:
+                assert cb.distance == pytest.approx(cf.distance, abs=1e-9)
+                np.testing.assert_allclose(cb.robot_point, cf.robot_point, atol=1e-8)
+                np.testing.assert_allclose(cb.obstacle_point, cf.obstacle_point, atol=1e-8)
+                np.testing.assert_allclose(cb.obstacle_velocity, cf.obstacle_velocity, atol=1e-8)
+                compared += 1
+        kw = {"seq": k, "stamp_ns": 5, "cycle": k, "t_state": 0.01 * k, "time_shift": 0.002,
+              "compute_us": 1.0, "near": 3, "rejected": 0}
+        per_point = ef.encode(b.critical_points("r1"), **kw)
+        b.write_rows("r1", eb.rows)
+        assert eb.finish(**kw) == per_point
+    assert compared > 50
