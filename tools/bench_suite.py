@@ -267,6 +267,7 @@ def closed_loop(
     active = np.zeros(cycles)
     scaled = stops = failures = 0
     release = getattr(solver, "release_stop", None)
+    first_error = ""
     gc.collect()
     for k in range(warm + cycles):
         if push and k % 1000 == 0:
@@ -284,7 +285,9 @@ def closed_loop(
             res = solver.solve(snap, t, DT, tau_ext)
             tau = res.tau
             ok = True
-        except PhriError:  # as the controller's fallback: brake with τ = g - D M q̇
+        except PhriError as exc:  # as the controller's fallback: brake with τ = g - D M q̇
+            if not first_error:
+                first_error = f"cycle {k}: {type(exc).__name__}: {exc}"
             tau = np.asarray(snap.g) - np.asarray(snap.M) @ (10.0 * dq)
             ok = False
         t2 = clock()
@@ -317,6 +320,7 @@ def closed_loop(
         "scaled_cycles": scaled / cycles,
         "stops": stops,
         "failures": failures,
+        "first_error": first_error,
         "cycles": cycles,
     }
 
@@ -477,19 +481,28 @@ def geometry(cycles: int) -> dict[str, Any]:
     except (OSError, subprocess.SubprocessError) as exc:
         return {"error": f"{type(exc).__name__}: {exc}"}
     rows = []
-    for line in cp.stdout.splitlines():
+    for line in cp.stdout.splitlines():  # lines with "key=value" tokens and p50=/p99=/max= in µs
         fields = dict(f.split("=", 1) for f in line.split() if "=" in f)
-        if "broad_phase" in fields:
-            rows.append(
-                {
-                    "broad_phase": fields["broad_phase"] == "True",
-                    "pairs": int(fields.get("pairs", 0)),
-                    "p50": float(fields["p50"]),
-                    "p99": float(fields["p99"]),
-                    "max": float(fields["max"]),
-                    "line": line.strip(),
-                }
-            )
+        if "p50" not in fields:
+            continue
+        label = " ".join(f"{k}={fields[k]}" for k in ("narrow", "broad", "broad_phase") if k in fields)
+
+        def num(key: str, fields: dict[str, str] = fields) -> float:
+            try:
+                return float(fields.get(key, "nan").rstrip(",;"))
+            except ValueError:
+                return math.nan
+
+        rows.append(
+            {
+                "label": label,
+                "pairs": num("pairs"),
+                "p50": num("p50"),
+                "p99": num("p99"),
+                "max": num("max"),
+                "line": line.strip(),
+            }
+        )
     if not rows:
         return {"error": f"exit {cp.returncode}: {cp.stderr.strip()[-300:]}"}
     return {"runs": rows}
@@ -787,6 +800,19 @@ def main() -> int:
                         f"| {r['stops']} | {r['failures']} |"
                     )
         md()
+        failed = [r for r in grid if r["failures"]]
+        if failed:
+            md(
+                "Failed cycles (the solver raised; the loop braked with τ = g - 10 M q̇, "
+                "the controller's fallback):"
+            )
+            md()
+            for r in failed:
+                md(
+                    f"- {LABELS[r['solver']]}, {r['tasks']} tasks, {r['rows']} rows: {r['failures']}; "
+                    f"first at {r['first_error']}"
+                )
+            md()
     res["grid"] = grid
 
     # DOF scaling
@@ -859,8 +885,13 @@ def main() -> int:
         if "error" in g:
             md(f"not run: {g['error']}")
         else:
+            md("| variant | pairs | p50 [µs] | p99 [µs] | max [µs] |")
+            md("|---|---|---|---|---|")
             for row in g["runs"]:
-                md(f"- `{row['line']}`")
+                md(
+                    f"| {row['label']} | {fmt(row['pairs'])} | {fmt(row['p50'])} | {fmt(row['p99'])} "
+                    f"| {fmt(row['max'])} |"
+                )
         md()
     if "bus" not in skip:
         b = bus(args.bus_seconds or (3.0 if quick else 10.0))
