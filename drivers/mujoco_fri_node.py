@@ -50,11 +50,11 @@ import numpy as np
 from drivers.fri.protocol import ConnectionQuality, MonitoringMessage, SafetyState, SessionState
 from drivers.fri.wire import (
     HEADER_SIZE,
+    CommandDecoder,
     DecodeError,
     DecodeStats,
     MessageType,
-    decode_command,
-    encode_monitoring,
+    MonitoringEncoder,
     pack_header,
     read_header,
 )
@@ -228,6 +228,8 @@ class DriverNode:
         self._recording = False
         self._client: bytes | None = None
         self._bound_state = SessionState.IDLE
+        self._state_enc = MonitoringEncoder(self.robot.n, setup.id)
+        self._cmd_dec = CommandDecoder(self.robot.n, setup.id)
 
     # ------------------------------------------------------------------ status
 
@@ -354,7 +356,6 @@ class DriverNode:
               watch: PeerWatch, rec: Recording | None, truth_enc: TruthEncoder) -> int:
         robot = self.robot
         c = self.counters
-        rid = self.setup.id
         dt = self.dt
         lockstep = self.mode == "lockstep"
         timing = self.cell.timing
@@ -394,7 +395,7 @@ class DriverNode:
                 self.wall_first_active = time.perf_counter()
             self.quality_cycles[msg.quality] += 1
             self.session_cycles[msg.session_state] += 1
-            payload = encode_monitoring(msg, rid)
+            payload = self._state_enc.encode(msg)  # reused buffer: valid until the next cycle
             t_pub = time.perf_counter()
             state_pub.put(payload)
             if lockstep:
@@ -438,7 +439,7 @@ class DriverNode:
         """
         t_arr = time.perf_counter()
         try:
-            cmd, _stamp = decode_command(sample.payload.to_bytes(), n=self.robot.n, robot_id=self.setup.id)
+            cmd = self._cmd_dec.decode(sample.payload.to_bytes())
         except DecodeError as err:
             self.stats.reject(err)
             if sum(self.stats.rejected.values()) <= 10:
@@ -501,7 +502,7 @@ class DriverNode:
             if self._take(msg, s, t_pub, lockstep=False):
                 return True
 
-    def _await_lockstep(self, stop: StopFlag, msg: MonitoringMessage, payload: bytes, t_pub: float,
+    def _await_lockstep(self, stop: StopFlag, msg: MonitoringMessage, payload: bytearray, t_pub: float,
                         state_pub: Any, inbox: Inbox, presence: Presence, watch: PeerWatch) -> bool:
         """Lockstep: wait for the command for ``msg``; re-send; give up on a dead controller."""
         timing = self.cell.timing

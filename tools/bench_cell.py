@@ -28,6 +28,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -165,8 +166,10 @@ def _bare_pong(port: int, cpu: int | None, rt: int | None, callback: bool) -> No
             if data == b"quit":
                 done.set()
 
-        sub = s.declare_subscriber("bench/ping", answer)
+        cb_sub = s.declare_subscriber("bench/ping", answer)
         done.wait()
+        time.sleep(0.1)
+        cb_sub.undeclare()  # type: ignore[no-untyped-call]
     else:
         sub = s.declare_subscriber("bench/ping", zenoh.handlers.FifoChannel(64))
         while True:
@@ -174,8 +177,8 @@ def _bare_pong(port: int, cpu: int | None, rt: int | None, callback: bool) -> No
             pub.put(data)
             if data == b"quit":
                 break
-    time.sleep(0.1)
-    sub.undeclare()
+        time.sleep(0.1)
+        sub.undeclare()  # type: ignore[no-untyped-call]
     s.close()  # type: ignore[no-untyped-call]
 
 
@@ -242,7 +245,7 @@ def _zenoh_pong(port: int, cpu: int | None, rt: int | None, spin: float) -> None
         with lock:
             pass
     time.sleep(0.1)
-    sub.undeclare()
+    sub.undeclare()  # type: ignore[no-untyped-call]
     s.close()  # type: ignore[no-untyped-call]
 
 
@@ -387,7 +390,7 @@ def run_cell(cell: Path, tmp: Path, tag: str, driver_args: list[str], timeout: f
                     p.kill()
                     p.wait()
         log.close()
-    st = json.loads(summary.read_text())
+    st: dict[str, Any] = json.loads(summary.read_text())
     st["latency_all_us"] = stats_us(np.load(lat))
     return st
 
@@ -412,7 +415,8 @@ def realtime_result(st: dict[str, Any]) -> dict[str, Any]:
 
 def main() -> int:
     if len(sys.argv) == 4 and sys.argv[1] == "_child":
-        children = {"udp_pong": _udp_pong, "udp_ping": _udp_ping, "zenoh_pong": _zenoh_pong,
+        children: dict[str, Callable[..., None]] = {
+                    "udp_pong": _udp_pong, "udp_ping": _udp_ping, "zenoh_pong": _zenoh_pong,
                     "zenoh_ping": _zenoh_ping, "bare_pong": _bare_pong, "bare_ping": _bare_ping}
         children[sys.argv[2]](**json.loads(sys.argv[3]))
         return 0

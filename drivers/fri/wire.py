@@ -349,3 +349,84 @@ def decode_command(data: bytes | bytearray | memoryview, *, n: int | None = None
         raise DecodeError("non_finite", "joint vectors contain NaN or inf")
     a = arrays.astype(np.float64)
     return CommandMessage(seq=seq, joint_position=a[0], torque=a[1]), stamp
+
+
+class MonitoringEncoder:
+    """Encodes monitoring messages of ``n`` joints into one reused buffer (no per-cycle allocation).
+
+    The returned buffer is overwritten by the next `encode`; publish it (Zenoh copies it) before.
+
+    Args:
+        n: Number of joints.
+        robot_id: Robot id of the header.
+    """
+
+    def __init__(self, n: int, robot_id: int) -> None:
+        self.n = n
+        self.robot_id = robot_id
+        self.buf = bytearray(monitoring_size(n))
+        self._arrays = np.frombuffer(self.buf, dtype="<f8", offset=HEADER_SIZE + _MON_FIXED.size).reshape(
+            _MON_ARRAYS, n)
+
+    def encode(self, msg: MonitoringMessage) -> bytearray:
+        """Encode ``msg`` (joint vectors shape (n,)); returns the reused buffer.
+
+        Raises:
+            DecodeError: ``bad_dimension`` if a joint vector's shape is not (n,).
+        """
+        if msg.measured_position.shape != (self.n,):
+            raise DecodeError("bad_dimension", f"expected ({self.n},) joint vectors, got "
+                                               f"{msg.measured_position.shape}")
+        stamp = int(msg.time_sec) * 1_000_000_000 + int(msg.time_nsec)
+        _HEADER.pack_into(self.buf, 0, MAGIC, SCHEMA_VERSION, MessageType.MONITORING, self.robot_id, self.n,
+                          0, msg.seq & 0xFFFFFFFFFFFFFFFF, stamp)
+        _MON_FIXED.pack_into(
+            self.buf, HEADER_SIZE, msg.sample_time, msg.tracking_performance, int(msg.session_state),
+            int(msg.quality), int(msg.safety_state), int(msg.drive_state), int(msg.operation_mode),
+            int(msg.control_mode), int(msg.command_mode), 0,
+        )
+        a = self._arrays
+        a[0], a[1], a[2] = msg.measured_position, msg.measured_torque, msg.commanded_position
+        a[3], a[4], a[5] = msg.commanded_torque, msg.external_torque, msg.ipo_position
+        return self.buf
+
+
+class CommandDecoder:
+    """Decodes commands of ``n`` joints into one reused message (no per-cycle allocation).
+
+    The returned message and its arrays are overwritten by the next successful `decode`.
+    Validation is the same as `decode_command`.
+
+    Args:
+        n: Number of joints.
+        robot_id: Expected robot id (None: any).
+    """
+
+    def __init__(self, n: int, robot_id: int | None = None) -> None:
+        self.n = n
+        self.robot_id = robot_id
+        self._arrays = np.zeros((_CMD_ARRAYS, n))
+        self._finite = np.zeros((_CMD_ARRAYS, n), dtype=bool)
+        self.msg = CommandMessage(seq=0, joint_position=self._arrays[0], torque=self._arrays[1])
+        self.stamp_ns = 0
+        """Sender's stamp of the last decoded command [ns]."""
+
+    def decode(self, data: bytes | bytearray | memoryview) -> CommandMessage:
+        """Decode and validate ``data`` into the reused message.
+
+        Raises:
+            DecodeError: As `decode_command`.
+        """
+        _rid, nj, seq, stamp = _header(data, MessageType.COMMAND, self.n, self.robot_id)
+        if len(data) != command_size(nj):
+            raise DecodeError(
+                "bad_length", f"expected {command_size(nj)} bytes for {nj} joints, got {len(data)}"
+            )
+        raw = np.frombuffer(data, dtype="<f8", offset=HEADER_SIZE).reshape(_CMD_ARRAYS, nj)
+        if not np.isfinite(raw, out=self._finite).all():
+            raise DecodeError("non_finite", "joint vectors contain NaN or inf")
+        np.copyto(self._arrays, raw)
+        m = self.msg
+        m.seq, m.joint_position, m.torque = seq, self._arrays[0], self._arrays[1]
+        self.stamp_ns = stamp
+        return m

@@ -225,6 +225,7 @@ class ControllerNode:
             "pid": os.getpid(),
             "mode": self.mode,
             "solver": self.setup.scenario.controller.solver.kind,
+            "dispatch": self.dispatch,
             "commanding": self.ctrl.commanding and not self.stale,
             "state": "none" if self.last_seq is None else ("stale" if self.stale else "fresh"),
             "state_age_ms": age * 1e3,

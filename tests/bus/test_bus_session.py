@@ -130,3 +130,27 @@ def test_inbox_spin_receives_and_times_out():
             assert smp is not None and smp.payload.to_bytes() == b"x"
         finally:
             inbox.close()
+
+
+def test_inbox_arm_announces_a_deadline_and_recv_still_never_returns_early():
+    with session() as s:
+        inbox = Inbox(s, "t/arm")
+        pub = s.declare_publisher("t/arm")
+        try:
+            for wait in (0.002, 0.01):
+                t0 = time.perf_counter()
+                inbox.arm(t0 + wait)
+                assert inbox.recv(t0 + wait) is None
+                assert time.perf_counter() - t0 >= wait
+            wakes = inbox.wakes
+            inbox.arm(time.perf_counter() + 0.002)  # passes without a wait: dropped, no wake sample
+            time.sleep(0.01)
+            assert inbox.wakes == wakes and inbox.poll() is None
+            t0 = time.perf_counter()
+            inbox.arm(t0 + 0.5)
+            pub.put(b"x")
+            smp = inbox.recv(t0 + 0.5)
+            assert smp is not None and smp.payload.to_bytes() == b"x"
+            assert time.perf_counter() - t0 < 0.4
+        finally:
+            inbox.close()

@@ -1,5 +1,8 @@
 """Lockstep across real processes reproduces the in-process run exactly."""
 
+import json
+import signal
+
 import numpy as np
 from cell_helpers import POSTURE, processes, write_cell
 
@@ -21,9 +24,15 @@ def test_lockstep_processes_reproduce_inprocess_trajectory(tmp_path):
     with processes() as start:
         args = ["driver", str(cell), "--cycles", str(steps), "--record", str(series)]
         drv = start("driver", args, tmp_path)
-        ctl = start("controller", ["controller", str(cell)], tmp_path)
+        summary = tmp_path / "controller.json"
+        ctl = start("controller", ["controller", str(cell), "--summary", str(summary)], tmp_path)
         assert drv.wait(timeout=120) == 0, drv.log()
         assert ctl.alive(), ctl.log()
+        ctl.signal(signal.SIGTERM)
+        assert ctl.wait(timeout=30) == 0, ctl.log()
+    st = json.loads(summary.read_text())
+    assert st["dispatch"] == "callback"  # answered on Zenoh's thread, no hand-off
+    assert st["duplicates"] == 0 and st["decode"]["rejected"] == {}
     got = np.load(series)
     assert got["truth/q"].shape == ref["truth/q"].shape == (steps, 7)
     for ch in CHANNELS:

@@ -16,8 +16,12 @@ from drivers.fri.protocol import (
 )
 from drivers.fri.wire import (
     HEADER_SIZE,
+    CommandDecoder,
+    CommandEncoder,
     DecodeError,
     DecodeStats,
+    MonitoringDecoder,
+    MonitoringEncoder,
     command_size,
     decode_command,
     decode_monitoring,
@@ -116,3 +120,55 @@ def test_random_bytes_never_crash():
             decode_monitoring(data, n=7)
         except DecodeError:
             pass
+
+
+def _same_monitoring(a, b):
+    for f in MonitoringMessage.__slots__:
+        x, y = getattr(a, f), getattr(b, f)
+        if isinstance(x, np.ndarray):
+            np.testing.assert_array_equal(x, y)
+        else:
+            assert x == y and type(x) is type(y), f
+
+
+def test_reusing_codecs_equal_the_functions_and_reuse_their_buffers():
+    enc, dec = MonitoringEncoder(7, 3), MonitoringDecoder(7, 3)
+    for seed in range(3):
+        msg = _monitoring(seed=seed)
+        data = enc.encode(msg)
+        assert bytes(data) == encode_monitoring(msg, 3)
+        back = dec.decode(bytes(data))
+        _same_monitoring(back, decode_monitoring(bytes(data), n=7, robot_id=3))
+        assert back is dec.msg  # one message object, arrays overwritten in place
+    assert enc.encode(_monitoring(seed=5)) is enc.buf
+    cenc, cdec = CommandEncoder(7, 3), CommandDecoder(7, 3)
+    cmd = CommandMessage(seq=2**50 + 1, joint_position=np.arange(7.0), torque=-np.arange(7.0))
+    data = cenc.encode(cmd.seq, cmd.joint_position, cmd.torque, stamp_ns=77)
+    assert bytes(data) == encode_command(cmd, 3, stamp_ns=77)
+    back = cdec.decode(bytes(data))
+    assert back.seq == cmd.seq and cdec.stamp_ns == 77
+    np.testing.assert_array_equal(back.torque, cmd.torque)
+    np.testing.assert_array_equal(back.joint_position, cmd.joint_position)
+
+
+def test_reusing_decoders_reject_like_the_functions_and_keep_the_last_good_message():
+    dec = MonitoringDecoder(7, 3)
+    good = encode_monitoring(_monitoring(seed=1), 3)
+    q = dec.decode(good).measured_position.copy()
+    bad = _monitoring(seed=2)
+    bad.measured_torque[4] = np.inf
+    for data, reason in [(encode_monitoring(bad, 3), "non_finite"), (good[:-1], "bad_length"),
+                         (encode_monitoring(_monitoring(n=6), 3), "bad_dimension"),
+                         (encode_monitoring(_monitoring(), 4), "bad_robot")]:
+        with pytest.raises(DecodeError) as info:
+            dec.decode(data)
+        assert info.value.reason == reason
+    np.testing.assert_array_equal(dec.msg.measured_position, q)  # untouched by the rejections
+    cdec = CommandDecoder(7, 3)
+    nan = CommandMessage(seq=1, joint_position=np.zeros(7), torque=np.array([0, np.nan, 0, 0, 0, 0, 0.0]))
+    with pytest.raises(DecodeError, match="non_finite"):
+        cdec.decode(encode_command(nan, 3))
+    with pytest.raises(DecodeError, match="bad_dimension"):
+        CommandEncoder(7, 3).encode(1, np.zeros(6), np.zeros(7))
+    with pytest.raises(DecodeError, match="bad_dimension"):
+        MonitoringEncoder(6, 3).encode(_monitoring())
