@@ -21,7 +21,10 @@ the scenario's first task, ``J ∈ R^{m×n}`` its Jacobian):
   ``E_t + E_n = ½ q̇ᵀ M q̇``);
 - octagon position error: distance of the tool to the star path (the 16 segments centre-vertex);
   acceleration error ``‖ẍ_cmd - ẍ‖`` with ``ẍ_cmd`` the task's commanded acceleration at the true
-  state and ``ẍ = J q̈ + J̇ q̇`` the true one.
+  state and ``ẍ = J q̈ + J̇ q̇`` the true one; beside it the torque-level error
+  ``‖ẍ_cmd - ẍ_τ‖``, ``ẍ_τ = J M⁻¹ (τ - ν - g) + J̇ q̇`` what the drive torque produces in the model
+  (no friction, joint damping, push or estimation lag): the thesis's Table 6.2 error grows "only
+  when the task was scaled", i.e. it is this solver-level quantity.
 """
 
 from __future__ import annotations
@@ -63,6 +66,8 @@ class Ch6Series:
         e_null: Null-space kinetic energy [J].
         ddx_cmd: Task 1's commanded acceleration (T, m).
         ddx: Task 1's true acceleration (T, m).
+        ddx_tau: Task 1's acceleration produced by the drive torque alone in the model,
+            ``J M⁻¹ (τ - ν - g) + J̇ q̇`` at the true state (T, m): no friction, damping or push.
         q: True joint positions (T, n) [rad].
         dq: True joint velocities (T, n) [rad/s].
         tau: Total motor torque (T, n) [Nm].
@@ -78,6 +83,7 @@ class Ch6Series:
     e_null: FloatArray
     ddx_cmd: FloatArray
     ddx: FloatArray
+    ddx_tau: FloatArray
     q: FloatArray
     dq: FloatArray
     tau: FloatArray
@@ -98,6 +104,8 @@ def replay(rec: Recording, scenario: ScenarioConfig, robot: RobotConfig) -> Ch6S
     e_null = np.zeros(n)
     ddx_cmd = np.zeros((n, m))
     ddx = np.zeros((n, m))
+    ddx_tau = np.zeros((n, m))
+    tau = rec["truth/tau_motor"]
     for k in range(n):
         snap = model.update(q[k], dq[k], float(t[k]))
         if k == 0:
@@ -114,9 +122,10 @@ def replay(rec: Recording, scenario: ScenarioConfig, robot: RobotConfig) -> Ch6S
         e_null[k] = 0.5 * float(dqn @ snap.M @ dqn)
         ddx_cmd[k] = terms.ddx
         ddx[k] = J @ ddq[k] + terms.dJdq
+        ddx_tau[k] = MiJT.T @ (tau[k] - snap.nu - snap.g) + terms.dJdq
     pushed = np.abs(rec["truth/tau_ext"]).max(axis=1) > PUSH_THRESHOLD
     return Ch6Series(t=t, x=x, error=err, e_acc=rec["acceleration_energy"], e_task=e_task, e_null=e_null,
-                     ddx_cmd=ddx_cmd, ddx=ddx, q=q, dq=dq, tau=rec["truth/tau_motor"],
+                     ddx_cmd=ddx_cmd, ddx=ddx, ddx_tau=ddx_tau, q=q, dq=dq, tau=tau,
                      pushed=pushed.astype(float), scaling=np.atleast_2d(rec["solver/scaling"].T).T)
 
 
@@ -292,7 +301,12 @@ def drill_figures(study: StudyResult, out_dir: Path) -> list[Path]:
     for k, (s, e, _) in series.items():
         on = s.pushed > 0
         end = int(np.flatnonzero(on)[-1]) if on.any() else len(s.t) - 1
+        # Why a run is not ok: the first stop of the robot and the first rejected command (the
+        # free null space drifts a joint out of its range: the drill scenario has no joint limits).
+        stops = [ev for ev in e.report.get("events", []) if ev["kind"] in ("stop", "reject")]
         summary[k] = {**energy_numbers(s), "ok": e.report["ok"],
+                      "solver_failures": e.report.get("controller", {}).get("solver_failures"),
+                      "first_stop_or_reject": stops[0] if stops else None,
                       "tool_displacement_at_push_end_m": (s.x[end] - s.x[0]).tolist(),
                       "kinetic_at_push_end_j": float(s.e_task[end] + s.e_null[end]),
                       "error_max": float(s.error.max())}
@@ -359,6 +373,7 @@ def octagon_numbers(s: Ch6Series, scenario: ScenarioConfig, robot: RobotConfig, 
     pts = star_path(scenario)
     d = path_distance(s.x, pts)
     acc_err = np.linalg.norm(s.ddx_cmd - s.ddx, axis=1)
+    acc_err_tau = np.linalg.norm(s.ddx_cmd - s.ddx_tau, axis=1)
     q_over = np.maximum(s.q - limits["q_max"], limits["q_min"] - s.q).max(axis=0)
     v_rel = np.abs(s.dq) / limits["v_max"]
     v_ratio = v_rel.max(axis=0)
@@ -373,6 +388,11 @@ def octagon_numbers(s: Ch6Series, scenario: ScenarioConfig, robot: RobotConfig, 
         "acceleration_error_mean_m_s2": float(acc_err.mean()),
         "acceleration_error_median_m_s2": float(np.median(acc_err)),
         "acceleration_error_mean_unscaled_m_s2": float(acc_err[unscaled].mean()) if unscaled.any() else None,
+        # Table 6.2's reading ("the error of the acceleration only increased when the task was
+        # scaled"): the command against what the drive torque produces in the model.
+        "torque_acceleration_error_mean_m_s2": float(acc_err_tau.mean()),
+        "torque_acceleration_error_median_m_s2": float(np.median(acc_err_tau)),
+        "task_error_mean": float(s.error.mean()),
         "scaled_share": float(1.0 - unscaled.mean()),
         "velocity_over_limit_s": float(over.sum() * dt),
         "velocity_first_over_limit_s": float(s.t[over][0]) if over.any() else None,
