@@ -22,9 +22,9 @@ farther than ``activation`` from the safe distance give ``±inf`` (``c = -inf`` 
 approach speed is only limited inside the activation distance: the default (1.5 times the
 braking distance from ``v_max``) lets an approach at up to ``v_max`` stop in time.
 
-**Stale data.** A critical point older than the snapshot (``age = t - timestamp > 0``) is made
-conservative: the distance is reduced by ``(‖ẋ_c,o‖ + ‖ṗ_r‖) · age``, the farthest the pair can
-have closed since.
+**Stale data.** A critical point older than the snapshot (``age = t - timestamp > 0``, while the
+source's data is not yet old, below) is made conservative: the distance is reduced by
+``(‖ẋ_c,o‖ + ‖ṗ_r‖) · age``, the farthest the pair can have closed since.
 
 **Old or missing data** (``max_age``, ``brake_after``): the age of the source's newest data is
 judged every cycle (a bus-fed source: the robot state the geometry process used; a source that
@@ -271,11 +271,6 @@ class ObstacleConstraint(ShapedConstraint):
         hold = age_data > self.max_age and self._posed
         self.conservative = age_data > self.max_age
         self.stopping = self.stop_rows > 0 and age_data > self.max_age + self.brake_after
-        if self.conservative and not self.stop_rows and age_data > self.max_age + self.brake_after:
-            raise SafetyStop(
-                f"constraint {self.name!r}: critical points {age_data * 1e3:.1f} ms old "
-                f"(limit {self.max_age * 1e3:.1f} ms + {self.brake_after * 1e3:.1f} ms): braking"
-            )
         self.missing[:] = False
         self.stale[:] = False
         for i, cp in enumerate(points):

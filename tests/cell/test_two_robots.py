@@ -126,7 +126,8 @@ def test_killing_the_geometry_process_stops_robot1_and_a_restart_resumes_avoidan
     after = paired.shortest[i_fresh:]
     speed_after = paired.tcp_speed[i_fresh:]
     lag = run.r2_wall["robot_time"] - run.r1["robot_time"]
-    print(f"kill at r1 cycle {kill_at}: stale at {t_stale:.3f} s (age at detection "
+    print(f"kill at r1 cycle {kill_at} (t >= {kill_at * 1e-3:.3f} s): stale at {t_stale:.3f} s "
+          f"(age at detection "
           f"{[round(a * 1e3, 1) for a in ages]} ms; max_age {MAX_AGE * 1e3:.0f} ms); shortest distance then "
           f"{live.shortest[i0]:.4f} m, approach speed {rate0:.3f} m/s; towards robot 2's last pose: "
           f"{d0:.4f} m -> min {d_hold:.4f} m while stale (braking allowance {braking * 1e3:.1f} mm); "
@@ -136,8 +137,10 @@ def test_killing_the_geometry_process_stops_robot1_and_a_restart_resumes_avoidan
           f"{after.min():.4f} m, "
           f"robot 1 TCP peak speed {speed_after.max(initial=0.0):.3f} m/s; robot 2's clock ahead by up to "
           f"{lag.max():.3f} s after the outage")
-    # notices within the configured age (one cycle of detection)
-    if ages:
+    # notices within the configured age: the last data is of a cycle at or after the kill request
+    # (robot 1 at kill_at cycles; the lockstep cell runs on while the kill is delivered)
+    assert t_stale - kill_at * 1e-3 <= MAX_AGE + 0.02
+    if ages:  # the controller's event, when still among its last ten
         assert ages[0] <= MAX_AGE + 1.5e-3
     assert joint_speed[t < t_stale].max() > 0.1  # it was moving
     assert d_hold >= min(d0, D_S) - braking - 2e-3

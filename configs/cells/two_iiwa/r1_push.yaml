@@ -1,8 +1,10 @@
 # Thesis 4.6.3, robot 1 with pushes: as r1.yaml, and a person pushes robot 1's forearm (link 5)
-# towards robot 2 between t = 0.5 s and 4.9 s (25 N along +y, 0.3 s ramps), so that the obstacle
-# rows must hold against an external force (eq. 4.13d: the estimated external torque enters).
-# The external torque estimate is filtered at 20 Hz, as a robot's estimate is (with the exact,
-# unfiltered estimate the rows cancel the push in the same cycle and hold d_s to 0.1 mm).
+# towards robot 2 between t = 0.5 s and 4.9 s (25 N along +y, 0.3 s ramps) and, as in the thesis,
+# shoves it towards robot 2 and lets go between t = 1.5 s and 2.5 s (40 N on the wrist, link 6,
+# 50 ms ramps), so that the obstacle rows must hold against an external force (eq. 4.13d: the
+# estimated external torque enters).
+# The external torque estimate is filtered at 20 Hz, as a robot's estimate is (measured: with the
+# exact, unfiltered estimate and the 25 N push alone the shortest distance stayed at 0.0400 m).
 #
 # Thesis 4.6.3, robot 1: from q0 = [0, 20, 0, -90, 0, 90, 0] deg the TCP goes to the target midway
 # between the two bases (0.35 m along +y) and back, speed limited at 0.5 m/s (eq. 4.27-4.28); it
@@ -22,6 +24,7 @@ sim:
   ext_torque_filter_hz: 20.0
   wrenches:
     - {name: push_towards_r2, body: iiwa_link_5, force: [0.0, 25.0, 0.0], t0: 0.5, t1: 4.9, ramp: 0.3}
+    - {name: shove_wrist, body: iiwa_link_6, force: [0.0, 40.0, 0.0], t0: 1.5, t1: 2.5, ramp: 0.05}
 controller:
   solver: {kind: augmented}
   stop_damping: 1.0   # fallback damping when the stack stops (the default 5 rattles joint 7 at 1 kHz)
