@@ -8,6 +8,7 @@ from its dump). Short runs by default; ``-m long`` runs thousands of files per l
 
 from __future__ import annotations
 
+import copy
 import math
 import tempfile
 from collections.abc import Callable
@@ -115,7 +116,9 @@ def broken_file(draw: st.DrawFn, name: str) -> str:
         action = draw(st.sampled_from(["replace", "replace", "replace", "delete", "unknown"]))
         try:
             if action == "replace":
-                _set(data, path, draw(NASTY))
+                # A copy: sampled_from hands out the same [] / {} object, which placed twice
+                # (once inside the other) would make the data self-referencing.
+                _set(data, path, copy.deepcopy(draw(NASTY)))
             elif action == "delete":
                 _set(data, path, None, delete=True)
             else:
