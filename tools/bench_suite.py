@@ -128,6 +128,26 @@ def load_now() -> dict[str, Any]:
     return {"uptime": up, "loadavg": list(la), "cpus": os.cpu_count(), "time": time.strftime("%F %T")}
 
 
+def git_state() -> str:
+    """The tree measured: HEAD's short hash, and whether service/ has uncommitted changes."""
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(ROOT), "status", "--porcelain", "service"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return head + (" (service/ modified)" if dirty else "")
+
+
 def stats(x: np.ndarray) -> dict[str, float]:
     if x.size == 0:
         return {"p50": math.nan, "p99": math.nan, "max": math.nan}
@@ -574,7 +594,15 @@ class Markdown:
         self.lines.append(text)
 
 
+def _value(r: dict[str, Any], key: str) -> float:
+    """``key`` of a run: ``p50``/``p99`` (wall) or ``cpu_p50``/``cpu_p99`` (thread CPU time) [µs]."""
+    if key.startswith("cpu_"):
+        return float(r["cpu"][key[4:]]) if "cpu" in r else math.nan
+    return float(r.get(key, math.nan))
+
+
 def plot(res: dict[str, Any], out: Path) -> list[str]:
+    """The scaling plots: cost vs DOF (CPU-time and wall p50) and vs constraint rows (CPU-time p50)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -583,17 +611,19 @@ def plot(res: dict[str, Any], out: Path) -> list[str]:
 
     files = []
     colors = dict(zip(SOLVERS, plt.rcParams["axes.prop_cycle"].by_key()["color"], strict=False))
+    load = f"load average {res['load_start']['loadavg'][0]:.1f} on {res['load_start']['cpus']} CPUs"
+    titles = {"cpu_p50": "CPU-time p50", "p50": "wall-time p50", "cpu_p99": "CPU-time p99", "p99": "wall p99"}
     dof = res.get("dof", {})
     if dof:
         fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
         ns = sorted({r["nv"] for r in dof["runs"]})
-        for ax, key in zip(axes, ("p50", "p99"), strict=True):
+        for ax, key in zip(axes, ("cpu_p50", "p50"), strict=True):
             for kind in SOLVERS:
-                pts = [(r["nv"], r[key]) for r in dof["runs"] if r["solver"] == kind]
+                pts = [(r["nv"], _value(r, key)) for r in dof["runs"] if r["solver"] == kind]
                 if pts:
                     ax.plot(*zip(*pts, strict=True), "o-", color=colors[kind], label=LABELS[kind])
             for name, style in (("floor", "k--"), ("tsid", "k:")):
-                pts = [(r["nv"], r[key]) for r in dof.get(name, []) if key in r]
+                pts = [(r["nv"], _value(r, key)) for r in dof.get(name, []) if "p50" in r]
                 if pts:
                     ax.plot(
                         *zip(*pts, strict=True),
@@ -606,14 +636,11 @@ def plot(res: dict[str, Any], out: Path) -> list[str]:
             ax.set_xticks(ns, [str(n) for n in ns])
             ax.xaxis.set_minor_formatter(NullFormatter())
             ax.set_xlabel("joints n (synthetic serial chain)")
-            ax.set_ylabel(f"{key} per cycle, model update + solve [µs]")
-            ax.set_title(f"cost vs DOF ({key}; 2 tasks, n + 2 rows)")
+            ax.set_ylabel(f"{titles[key]}, model update + solve [µs]")
+            ax.set_title(f"cost vs DOF ({titles[key]}; 2 tasks, n + 2 rows)", fontsize=10)
             ax.grid(True, which="both", alpha=0.3)
         axes[0].legend(fontsize=7, loc="upper left")
-        fig.suptitle(
-            f"load average {res['load_start']['loadavg'][0]:.1f} on {res['load_start']['cpus']} CPUs",
-            fontsize=8,
-        )
+        fig.suptitle(load, fontsize=8)
         fig.tight_layout()
         path = out / "scaling_dof.png"
         fig.savefig(path, dpi=110)
@@ -623,29 +650,39 @@ def plot(res: dict[str, Any], out: Path) -> list[str]:
     if grid:
         tasks = sorted({r["tasks"] for r in grid})
         width = 4.2 * len(tasks) + 2.8
-        fig, axes = plt.subplots(1, len(tasks), figsize=(width, 4.2), squeeze=False)
+        fig, axes = plt.subplots(1, len(tasks), figsize=(width, 4.4), squeeze=False)
         for ax, nt in zip(axes[0], tasks, strict=True):
             for kind in SOLVERS:
-                pts = sorted((r["rows"], r["p50"]) for r in grid if r["solver"] == kind and r["tasks"] == nt)
+                pts = sorted(
+                    (r["rows"], _value(r, "cpu_p50"))
+                    for r in grid
+                    if r["solver"] == kind and r["tasks"] == nt
+                )
                 if pts:
                     ax.plot(*zip(*pts, strict=True), "o-", color=colors[kind], label=LABELS[kind])
-            fl = res.get("floor", {}).get("p50")
-            if fl:
-                ax.axhline(fl, color="k", ls="--", label="numpy-OSC floor (2 tasks, no rows)")
-            ts = res.get("tsid", {}).get("p50")
-            if ts:
-                ax.plot([7], [ts], "ks", label="TSID (2 tasks, 7 joint rows + torque)")
+            if "p50" in res.get("floor", {}):
+                ax.axhline(
+                    _value(res["floor"], "cpu_p50"),
+                    color="k",
+                    ls="--",
+                    label="numpy-OSC floor (2 tasks, no rows)",
+                )
+            if "p50" in res.get("tsid", {}):
+                ax.plot(
+                    [7], [_value(res["tsid"], "cpu_p50")], "ks", label="TSID (2 tasks, 7 joint rows + torque)"
+                )
             rows = sorted({r["rows"] for r in grid})
             ax.set_xscale("log")
             ax.set_xticks(rows, [str(r) for r in rows])
             ax.xaxis.set_minor_formatter(NullFormatter())
             ax.set_yscale("log")
             ax.set_xlabel("constraint rows (7 joint + Cartesian)")
-            ax.set_ylabel("p50 per cycle [µs]")
+            ax.set_ylabel("CPU-time p50 per cycle, model update + solve [µs]", fontsize=8)
             ax.set_title(f"iiwa 14, {nt} task{'s' if nt > 1 else ''}")
             ax.grid(True, which="both", alpha=0.3)
         handles, labels = axes[0][-1].get_legend_handles_labels()
         fig.legend(handles, labels, loc="center right", fontsize=7)
+        fig.suptitle(load, fontsize=8)
         fig.tight_layout(rect=(0.0, 0.0, 1.0 - 2.7 / width, 1.0))
         path = out / "scaling_rows.png"
         fig.savefig(path, dpi=110)
@@ -719,6 +756,7 @@ def main() -> int:
             "rows": row_set,
             "dof": dof_set,
             "python": sys.version.split()[0],
+            "git": git_state(),
             "argv": sys.argv[1:],
         },
     }
@@ -726,7 +764,8 @@ def main() -> int:
     md()
     md(
         f"load at start: `{res['load_start']['uptime']}` ({res['load_start']['cpus']} CPUs); cpu pinned: "
-        f"{args.cpu}; {cycles} timed cycles per case after {warm}; push: {args.push}"
+        f"{args.cpu}; {cycles} timed cycles per case after {warm}; push: {args.push}; "
+        f"tree {res['config']['git']}"
     )
     md()
 
