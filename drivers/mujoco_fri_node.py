@@ -364,12 +364,15 @@ class DriverNode:
         auto = self.setup.entry.auto_command
         next_house = 0.0
         tick = time.perf_counter()
+        pending: MonitoringMessage | None = None  # lockstep: the last cycle, booked after the next publish
 
         def after(prev: MonitoringMessage) -> None:
-            """Book-keeping of a finished cycle, after its step.
+            """Book-keeping of a finished cycle.
 
-            Off the reply's latency path: with the controller on the same CPU, work done while
-            it computes delays its answer.
+            Realtime: right after its step, off the reply's latency path (with the controller on
+            the same CPU, work done while it computes delays its answer). Lockstep: after the
+            next state's publication, while the controller computes (off the serial chain of
+            state, compute, reply, step).
             """
             if rec is not None and self._recording and rec.rows < rec.capacity:
                 self._record(rec, prev)
@@ -399,6 +402,14 @@ class DriverNode:
             t_pub = time.perf_counter()
             state_pub.put(payload)
             if lockstep:
+                if pending is not None:
+                    after(pending)
+                    pending = None
+                now = time.perf_counter()
+                if now >= next_house:
+                    next_house = now + _HOUSEKEEPING
+                    presence.tick(now)
+                    self._controller = watch.update(now)
                 got = self._await_lockstep(stop, msg, payload, t_pub, state_pub, inbox, presence, watch)
             else:
                 got = self._await(msg, t_pub, t_pub + window, inbox)
@@ -410,16 +421,17 @@ class DriverNode:
             self._recording = self._first_active_t is not None
             if self._recording:
                 c.commanding_cycles += 1
+            if lockstep:
+                pending = msg
+                if self._controller != PeerState.ALIVE and not got:
+                    sleep_until(t_pub + dt)  # no controller: real time, not a busy loop
+                continue
             after(msg)
             now = time.perf_counter()
             if now >= next_house:
                 next_house = now + _HOUSEKEEPING
                 presence.tick(now)
                 self._controller = watch.update(now)
-            if lockstep:
-                if self._controller != PeerState.ALIVE and not got:
-                    sleep_until(t_pub + dt)  # no controller: real time, not a busy loop
-                continue
             tick += dt
             now = time.perf_counter()
             if now > tick + dt:
@@ -430,6 +442,8 @@ class DriverNode:
                     tick = now
             inbox.arm(tick + window)  # the next reply deadline, announced while idle
             sleep_until(tick)
+        if pending is not None:
+            after(pending)
         return 0
 
     def _take(self, msg: MonitoringMessage, sample: Any, t_pub: float, *, lockstep: bool) -> bool:

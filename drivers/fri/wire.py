@@ -261,7 +261,8 @@ class MonitoringDecoder:
         self.n = n
         self.robot_id = robot_id
         self._arrays = np.zeros((_MON_ARRAYS, n))
-        self._scratch = np.zeros((_MON_ARRAYS, n))
+        self._raw = bytearray(8 * _MON_ARRAYS * n)  # the received vectors, copied as bytes
+        self._scratch = np.frombuffer(self._raw, dtype="<f8").reshape(_MON_ARRAYS, n)
         self._finite = np.zeros((_MON_ARRAYS, n), dtype=bool)
         z = self._arrays
         self.msg = MonitoringMessage(
@@ -279,9 +280,8 @@ class MonitoringDecoder:
         Raises:
             DecodeError: As `decode_monitoring`.
         """
-        nj, seq, stamp, enums, sample_time, tracking = _check_monitoring(data, self.n, self.robot_id)
-        raw = np.frombuffer(data, dtype="<f8", offset=HEADER_SIZE + _MON_FIXED.size).reshape(_MON_ARRAYS, nj)
-        np.copyto(self._scratch, raw)
+        _nj, seq, stamp, enums, sample_time, tracking = _check_monitoring(data, self.n, self.robot_id)
+        self._raw[:] = memoryview(data)[HEADER_SIZE + _MON_FIXED.size:]
         if not np.isfinite(self._scratch, out=self._finite).all():
             raise DecodeError("non_finite", "joint vectors contain NaN or inf")
         a = self._arrays
