@@ -246,7 +246,9 @@ class GeometryNode:
         robots = list(self.robots.values())
         while not stop:
             now = time.perf_counter()
-            wait = _HOUSEKEEPING if lockstep else max(0.0, min(_HOUSEKEEPING, next_cycle - now))
+            # realtime: sleep until the next cycle, or (nothing new to compute) until a state arrives
+            idle = lockstep or not any(rs.fresh for rs in robots) or any(rs.seq < 0 for rs in robots)
+            wait = _HOUSEKEEPING if idle else max(0.0, min(_HOUSEKEEPING, next_cycle - now))
             try:
                 item: tuple[str, bytes] | None = self._queue.get(timeout=wait)
             except queue.Empty:

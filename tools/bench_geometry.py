@@ -18,7 +18,8 @@ compared (largest distance difference).
 measured inside a running cell. ``--cell MODE`` runs the two-iiwa cell (configs/cells/two_iiwa.yaml,
 fresh loopback ports, no security) in ``lockstep`` or ``realtime`` for ``--cell-cycles`` of robot
 1 and reports its geometry process's cycle (and the drivers' missed replies);
-``--geometry-rt PRIO`` runs that process under SCHED_FIFO.
+``--geometry-rt PRIO`` runs that process under SCHED_FIFO, ``--cell-rt PRIO`` the drivers and
+controllers (on a shared machine this takes the CPUs from everything else while the cell runs).
 
     .venv/bin/python tools/bench_geometry.py --cell lockstep [--cell-cycles 3000] [--geometry-rt 50]
 """
@@ -30,6 +31,7 @@ import gc
 import json
 import math
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -59,8 +61,15 @@ def _port() -> int:
         return int(sk.getsockname()[1])
 
 
-def run_cell(mode: str, cycles: int, geometry_rt: int | None) -> None:
-    """Run the two-iiwa cell's processes and summarise its geometry process's compute times."""
+def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | None = None) -> None:
+    """Run the two-iiwa cell's processes and summarise its geometry process's compute times.
+
+    Args:
+        mode: ``lockstep`` or ``realtime``.
+        cycles: Commanding cycles of robot 1.
+        geometry_rt: SCHED_FIFO priority of the geometry process (None: normal scheduling).
+        cell_rt: SCHED_FIFO priority of the drivers and controllers (None: normal scheduling).
+    """
     src = ROOT / "configs/cells/two_iiwa.yaml"
     with tempfile.TemporaryDirectory(prefix="bench_geometry_") as tmp:
         folder = Path(tmp)
@@ -69,8 +78,8 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None) -> None:
         cell["security"] = {"mode": "off"}
         for r in cell["robots"]:
             r["scenario"] = str(src.parent / r["scenario"])
-            r["driver"] = {"listen": [f"tcp/127.0.0.1:{_port()}"]}
-            r["controller"] = {"listen": [f"tcp/127.0.0.1:{_port()}"]}
+            r["driver"] = {"listen": [f"tcp/127.0.0.1:{_port()}"], "rt_priority": cell_rt}
+            r["controller"] = {"listen": [f"tcp/127.0.0.1:{_port()}"], "rt_priority": cell_rt}
         cell["geometry"]["scene"] = str(src.parent / cell["geometry"]["scene"])
         cell["geometry"]["process"] = {"listen": [f"tcp/127.0.0.1:{_port()}"], "rt_priority": geometry_rt}
         cell["monitor"]["process"] = {"listen": [f"tcp/127.0.0.1:{_port()}"]}
@@ -85,6 +94,10 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None) -> None:
             procs.append(p)
             return p
 
+        def _stop(signum: int, _frame: object) -> None:
+            raise KeyboardInterrupt(f"signal {signum}")
+
+        signal.signal(signal.SIGTERM, _stop)  # the children are stopped on any exit
         try:
             d1 = start("r1.driver", "driver", str(path), "--robot", "r1", "--cycles", str(cycles),
                        "--summary", str(folder / "r1.driver.json"))
@@ -93,7 +106,7 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None) -> None:
                         "--summary", str(folder / "geometry.json"))
             for r in ("r1", "r2"):
                 start(f"{r}.controller", "controller", str(path), "--robot", r)
-            d1.wait(timeout=600)
+            d1.wait(timeout=60 + 0.02 * cycles)
         finally:
             for p in reversed(procs):
                 if p.poll() is None:
@@ -107,7 +120,8 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None) -> None:
         us = us[us.size // 10:]
         drv = json.loads((folder / "r1.driver.json").read_text())
         status = json.loads((folder / "geometry.json").read_text())
-        print(f"cell {mode} (geometry rt_priority {geometry_rt}): geometry cycle {_summary(us)}; "
+        print(f"cell {mode} (rt_priority geometry {geometry_rt}, drivers/controllers {cell_rt}): "
+              f"geometry cycle {_summary(us)}; "
               f"geometry cycles {status['cycles']}, robot 1: {drv.get('commanding_cycles')} commanding "
               f"cycles, {drv.get('missed')} missed replies; geometry process exit code {geo.returncode}")
         stages = {k: (round(v["p50"]), round(v["p99"])) for k, v in status["stages_us"].items()}
@@ -125,9 +139,11 @@ def main() -> None:
     ap.add_argument("--cell-cycles", type=int, default=3000)
     ap.add_argument("--geometry-rt", type=int, default=None,
                     help="SCHED_FIFO priority of the geometry process")
+    ap.add_argument("--cell-rt", type=int, default=None,
+                    help="SCHED_FIFO priority of the cell's drivers and controllers")
     args = ap.parse_args()
     if args.cell is not None:
-        run_cell(args.cell, args.cell_cycles, args.geometry_rt)
+        run_cell(args.cell, args.cell_cycles, args.geometry_rt, args.cell_rt)
         return
     if args.cell_log is not None:
         us = np.load(args.cell_log)
