@@ -524,7 +524,7 @@ class DriverNode:
         resend = t_pub + _RESEND
         while not stop:
             now = time.perf_counter()
-            s = inbox.recv(min(resend, give_up, now + _HOUSEKEEPING))
+            s = inbox.recv(min(resend, give_up, now + _HOUSEKEEPING), spin=timing.spin)
             if s is not None:
                 if self._take(msg, s, t_pub, lockstep=True):
                     return True

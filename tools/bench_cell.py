@@ -458,10 +458,10 @@ def main() -> int:
             results["realtime"][f"{placement}/{solver}"] = res
             print(f"[{placement}] {solver}: {json.dumps(res)}", flush=True)
     for placement in [p for p in a.lockstep_placements.split(",") if p]:
-        drv_cpu, ctl_cpu, _, rt = placement_cpus(placement)
+        drv_cpu, ctl_cpu, spin, rt = placement_cpus(placement)
         for solver in solvers:
             tag = f"ls_{placement}_{solver}"
-            cell = write_cell(tmp, a.scenario, {"kind": solver}, "lockstep", drv_cpu, ctl_cpu, 0.0, tag, rt)
+            cell = write_cell(tmp, a.scenario, {"kind": solver}, "lockstep", drv_cpu, ctl_cpu, spin, tag, rt)
             if check_scenario(cell):
                 results["lockstep"][f"{placement}/{solver}"] = {"skipped": True}
                 continue

@@ -78,7 +78,7 @@ class TimingConfig(StrictModel):
         heartbeat_timeout: Heartbeat age beyond which a peer counts as stalled [s].
         late_reply: Controller: a reply taking longer than this fraction of the period from the
             state's arrival counts as a late cycle.
-        spin: Realtime: driver and controller poll for the next message for up to this long [s]
+        spin: Driver and controller poll for the next message for up to this long [s]
             (yielding the CPU between polls) before they block. Spinning avoids the wake-up
             latency of a sleeping thread (large on virtual machines) but keeps a CPU busy: use
             it with the processes pinned to CPUs of their own. 0: always block.

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import socket
 import subprocess
 import sys
@@ -37,13 +38,33 @@ def _free_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
+def placement(mode: Mode) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """The measured best CPU placement for ``mode``: (driver, controller, timing) settings.
+
+    Realtime: both processes on the first CPU under SCHED_FIFO (they take turns within a cycle;
+    each hand-off is a switch on that CPU, not the wake-up of an idle one). Lockstep: one CPU
+    each and both poll (``timing.spin``), so neither CPU ever sleeps between the hand-offs
+    (tools/bench_cell.py: 1.6x real time against 1.35x without polling, on a loaded 2-vCPU VM).
+    With a single CPU: nothing pinned.
+    """
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return {}, {}, {}
+    if mode == "realtime":
+        rt = {"cpu": [cpus[0]], "rt_priority": 10}
+        return rt, dict(rt), {}
+    return {"cpu": [cpus[0]]}, {"cpu": [cpus[1]]}, {"spin": 0.001}
+
+
 def write_scenario_cell(scenario: Path, mode: Mode, folder: Path) -> Path:
     """A one-robot cell file for ``scenario`` on fresh loopback endpoints; returns its path."""
+    drv, ctl, timing = placement(mode)
     cell = {
         "name": "run",
-        "timing": {"mode": mode},
+        "timing": {"mode": mode, **timing},
         "robots": [{"name": "robot", "scenario": str(scenario.resolve()),
-                    "driver": {"listen": [_free_endpoint()]}, "controller": {"listen": [_free_endpoint()]}}],
+                    "driver": {"listen": [_free_endpoint()], **drv},
+                    "controller": {"listen": [_free_endpoint()], **ctl}}],
         "monitor": {"enabled": False},
     }
     folder.mkdir(parents=True, exist_ok=True)

@@ -9,8 +9,9 @@ Stream handling:
 - Dispatch: each state is answered in the subscriber's callback, on Zenoh's receive thread (no
   hand-off to another thread); the main thread keeps house (heartbeat, status, peers, stale
   check) under the same lock. A lockstep cell with a geometry process answers from the main
-  loop instead (it waits there for the critical points of the state's counter). There only
-  the newest queued state is answered. A gap in the counter (skipped states) re-anchors the
+  loop instead (it waits there for the critical points of the state's counter), and so does a
+  cell with ``timing.spin`` (the loop polls the state channel). There only the newest queued
+  state is answered. A gap in the counter (skipped states) re-anchors the
   velocity estimate on the new position.
 - A repeated counter (lockstep re-send) is answered with the same command again, never
   recomputed (the run stays deterministic).
@@ -293,7 +294,9 @@ class ControllerNode:
         # Answering in the subscriber's callback saves the hand-off to the main thread (a thread
         # wake-up per state); the lockstep geometry barrier waits for messages, which a callback
         # must not do, so that case answers from the main loop.
-        self.dispatch = "loop" if (self.geometry and self.mode == "lockstep") else "callback"
+        # With ``timing.spin`` the main loop polls instead (a CPU of its own keeps it awake).
+        loop = (self.geometry and self.mode == "lockstep") or timing.spin > 0.0
+        self.dispatch = "loop" if loop else "callback"
         inbox: Inbox | None = None
         sub: Any = None
         if self.dispatch == "loop":
@@ -373,7 +376,7 @@ class ControllerNode:
 
     def _loop(self, stop: StopFlag, inbox: Inbox, presence: Presence, watch: PeerWatch) -> None:
         """Loop dispatch: receive on the main thread (the lockstep geometry barrier may wait)."""
-        spin = self.cell.timing.spin if self.mode == "realtime" else 0.0
+        spin = self.cell.timing.spin
         next_house = 0.0
         while not stop:
             batch = inbox.recv_batch(time.perf_counter() + _HOUSEKEEPING, spin=spin)
