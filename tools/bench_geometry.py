@@ -1,16 +1,16 @@
-"""Benchmark of the geometry cycle: two iiwa 14 (bases 0.7 m apart along y, all link pairs) and a table.
+"""Benchmark of the geometry cycle: two iiwa 14 (bases 0.7 m apart along y), all link pairs.
 
 One cycle is what the geometry process computes per cycle (`geometry.node.GeometryNode._cycle`):
 both robots' kinematics (`RobotModel.update`), `CollisionScene.update` (placement, broad phase,
 narrow phase), robot 1's rows written into its message buffer (`CollisionScene.write_rows`) and
-the message encoded. Robot 1's rows: all 64 pairs of its links with robot 2's, plus 5 with the
-table. Both arms move from the thesis's start pose q0 = [0, π/9, 0, -π/2, 0, π/2, 0] towards each
-other (joint 1 turned towards the other base, the elbow stretched) and back, so the cycles mix
-far and close poses (down to penetration). Every combination of narrow phase (python-fcl per
-pair, or the batch solution) and broad phase (on/off) is timed; the results of the variants are
-compared (largest distance difference).
+the message encoded. Robot 1's rows: all 64 pairs of its links with robot 2's (``--table``: plus
+5 with a table, capsule-box pairs). Both arms move from the thesis's start pose
+q0 = [0, π/9, 0, -π/2, 0, π/2, 0] towards each other (joint 1 turned towards the other base, the
+elbow stretched) and back, so the cycles mix far and close poses (down to penetration). Every
+combination of narrow phase (python-fcl per pair, or the batch solution) and broad phase (on/off)
+is timed; the results of the variants are compared (largest distance difference).
 
-    .venv/bin/python tools/bench_geometry.py [--cycles 4000] [--cutoff 0.3] [--cpu 1] [--rt 50]
+    .venv/bin/python tools/bench_geometry.py [--cycles 4000] [--cutoff 0.3] [--table] [--cpu 1] [--rt 50]
     .venv/bin/python tools/bench_geometry.py --cell-log geometry_us.npy  # a cell run's compute log
 
 ``--cell-log`` summarises the per-cycle compute times a geometry process wrote with
@@ -132,6 +132,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--cycles", type=int, default=4000)
     ap.add_argument("--cutoff", type=float, default=0.3)
+    ap.add_argument("--table", action="store_true", help="add a table (5 capsule-box rows)")
     ap.add_argument("--cpu", type=int, default=None, help="pin the benchmark to this CPU")
     ap.add_argument("--rt", type=int, default=None, help="run under SCHED_FIFO at this priority (1-99)")
     ap.add_argument("--cell-log", type=Path, default=None, help="summarise a geometry compute log (.npy)")
@@ -166,16 +167,15 @@ def main() -> None:
     reference: np.ndarray | None = None
     for narrow in ("fcl", "batch"):
         for broad in (True, False):
+            # links 0-2 cannot reach the table top (link 2's capsule stays 0.11 m above it)
+            low = [["iiwa_link_0", "table"], ["iiwa_link_1", "table"], ["iiwa_link_2", "table"]]
+            table = [{"kind": "box", "name": "table", "center": [0.3, 0.35, -0.03], "size": [1.6, 1.6, 0.06]}]
             cfg = SceneConfig.model_validate({
                 "robots": [
-                    # links 0-2 cannot reach the table top (link 2's capsule stays 0.11 m above it)
-                    {"name": "r1", "urdf": urdf,
-                     "exclude": [["iiwa_link_0", "table"], ["iiwa_link_1", "table"],
-                                 ["iiwa_link_2", "table"]]},
+                    {"name": "r1", "urdf": urdf, "exclude": low if args.table else []},
                     {"name": "r2", "urdf": urdf, "base_position": [0.0, 0.7, 0.0], "avoid": []},
                 ],
-                "obstacles": [{"kind": "box", "name": "table", "center": [0.3, 0.35, -0.03],
-                               "size": [1.6, 1.6, 0.06]}],
+                "obstacles": table if args.table else [],
                 "cutoff": args.cutoff, "broad_phase": broad, "narrow_phase": narrow,
             })
             scene = cfg.build()
