@@ -4,18 +4,25 @@ For every CPU placement (``--placements``) and solver (``--solvers``) it runs a 
 (driver + controller processes on loopback) for ``--duration`` seconds of commanding and reports
 the latency from the state's publication to the command's arrival at the driver (p50/p99/max),
 the late-reply and missed fractions, the time spent per connection quality and the session
-drops. In the same run it measures two floors with the same placement: a raw-UDP ping-pong
-between two Python processes and a Zenoh ping-pong through the project's bus layer, both paced
-at 1 kHz with a 450-byte message. Then it runs each solver in lockstep for ``--lockstep-cycles``
-and reports the throughput against real time. For DCTS the scenario's stack is cut after its
-first joint-space task, which becomes an OSC posture (DCTS takes one, last, OSC joint task).
+drops. In the same run it measures the floors with the same placement, each a ping-pong between
+two Python processes paced at 1 kHz with a 450-byte message (``--floors``): ``udp`` (raw UDP),
+``bare`` (bare Zenoh: the pong blocks in a FIFO channel's ``recv``), ``bare_cb`` (bare Zenoh:
+the pong answers in the subscriber callback) and ``zenoh`` (the project's bus layer: sessions
+from `BusConfig`, the pong answering in the callback as the controller does, the ping waiting
+in an `Inbox` with an armed deadline as the driver does). Then it runs each solver in lockstep
+for ``--lockstep-cycles`` and reports the throughput against real time. For DCTS the scenario's
+stack is cut after its first joint-space task, which becomes an OSC posture (DCTS takes one,
+last, OSC joint task).
 
     .venv/bin/python tools/bench_cell.py                       # short: 20 s per realtime run
-    .venv/bin/python tools/bench_cell.py --duration 600        # the full 10-minute runs
+    .venv/bin/python tools/bench_cell.py --duration 600 --placements same-rt   # 10-minute runs
 
 The controller's compute time per cycle is in each run's summary (``compute_us``). Placements:
-``none`` (not pinned), ``split`` (driver on the first CPU, controller on the
-second), ``same`` (both on the first CPU), ``split-spin`` (split, and both poll before blocking).
+``none`` (not pinned), ``split`` (driver on the first CPU, controller on the second), ``same``
+(both on the first CPU), ``split-spin`` / ``same-spin`` (and both poll before blocking); a
+``-rt`` suffix runs both processes (and the floors) under SCHED_FIFO (realtime runs only: the
+nodes ignore ``rt_priority`` in lockstep). Measured on the 2-vCPU VM: ``same-rt`` is the best
+realtime placement, ``split-spin`` the best lockstep one (see configs/cells/README.md).
 """
 
 from __future__ import annotations

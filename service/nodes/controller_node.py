@@ -82,6 +82,8 @@ from service.nodes.stats import TimingLog
 log = logging.getLogger(__name__)
 
 _HOUSEKEEPING = 0.005
+_QUEUED = 30e-6
+"""A state whose callback starts within this time [s] of the previous one's end was queued."""
 
 
 class ControllerNode:
@@ -136,6 +138,12 @@ class ControllerNode:
         self._diag_pub: Any = None
         self.dispatch = "callback"
         """Where states are answered: ``callback`` (Zenoh's thread) or ``loop`` (the main thread)."""
+        self.backlog_skips = 0
+        """Realtime callback dispatch: queued states skipped because their reply would be too late."""
+        self._done_at = -math.inf
+        self._rel_prev = self._rel_cur = math.inf
+        self._rel_count = 0
+        self._window = cell.timing.reply_window * self.dt
         self._last_msg: MonitoringMessage | None = None
         self._compute_max = 0.0
         self._reply_max = 0.0
@@ -238,6 +246,7 @@ class ControllerNode:
             "late": self.late,
             "late_fraction": self.late / self.cycles if self.cycles else 0.0,
             "skipped": self.skipped,
+            "backlog_skips": self.backlog_skips,
             "duplicates": self.duplicates,
             "stale_events": self.stale_events,
             "reconnects": self.reconnects,
@@ -370,9 +379,42 @@ class ControllerNode:
             if self._closing or self._failure is not None:
                 return
             try:
-                self._answer([sample], t_arr)
+                if not self._backlogged(sample, t_arr):
+                    self._answer([sample], t_arr)
             except Exception as exc:  # reported by the main loop, which then stops the process
                 self._failure = exc
+            self._done_at = time.perf_counter()
+
+    def _backlogged(self, sample: Any, t_arr: float) -> bool:
+        """Realtime, callback dispatch: True for a state queued too long to answer in time.
+
+        Such a state waited behind the previous answer for longer than the driver's reply
+        window (its reply would be useless); it is skipped, so that a controller that fell
+        behind answers the newest state again. The callback answers states in arrival order,
+        so a controller slower than the period for a while would otherwise answer every state
+        a cycle late for good. A state counts as backlogged when it arrives as the previous
+        callback returns (it was queued) and its arrival, relative to its robot time stamp, is
+        later than the earliest such offset of the last ~1-2 s by more than the reply window
+        (robot time runs with the wall clock in realtime; the offset window follows the
+        driver's re-synchronisations).
+        """
+        if self.mode != "realtime":
+            return False
+        try:
+            _rid, _n, seq, stamp = read_header(sample.payload.to_bytes(), MessageType.MONITORING)
+        except DecodeError:
+            return False  # _answer counts it
+        rel = t_arr - stamp * 1e-9
+        if self._rel_count >= 1000:
+            self._rel_prev, self._rel_cur, self._rel_count = self._rel_cur, rel, 0
+        self._rel_count += 1
+        self._rel_cur = min(self._rel_cur, rel)
+        queued = t_arr - self._done_at < _QUEUED
+        late = rel - min(self._rel_prev, self._rel_cur) > self._window
+        if queued and late and self.last_seq is not None and seq > self.last_seq:
+            self.backlog_skips += 1
+            return True
+        return False
 
     def _loop(self, stop: StopFlag, inbox: Inbox, presence: Presence, watch: PeerWatch) -> None:
         """Loop dispatch: receive on the main thread (the lockstep geometry barrier may wait)."""

@@ -207,3 +207,63 @@ def test_malformed_messages_are_rejected_and_counted(tmp_path, mode):
         st = wait_for(_driver_commanding(s), timeout=30)
         assert st and st["robot_counters"]["rejected_non_finite"] == 0
         assert st["robot_counters"]["rejected_length"] == 0
+
+
+class _Sample:
+    def __init__(self, data):
+        self.payload = type("P", (), {"to_bytes": lambda _s: data})()
+        self.attachment = None
+
+
+def test_realtime_controller_skips_states_queued_past_the_reply_window(tmp_path):
+    from drivers.fri.protocol import (
+        ClientCommandMode,
+        ConnectionQuality,
+        ControlMode,
+        DriveState,
+        MonitoringMessage,
+        OperationMode,
+        SafetyState,
+        SessionState,
+    )
+    from drivers.fri.wire import encode_monitoring
+    from service.config.cell import load_cell, load_robot_setup
+    from service.nodes.controller_node import ControllerNode
+
+    cell = load_cell(write_cell(tmp_path, mode="realtime"))
+    node = ControllerNode(cell, load_robot_setup(cell, None))
+    q = np.zeros(7)
+
+    def state(k):
+        t_ns = k * 1_000_000
+        msg = MonitoringMessage(
+            seq=k, time_sec=t_ns // 10**9, time_nsec=t_ns % 10**9, sample_time=1e-3,
+            session_state=SessionState.MONITORING_WAIT, quality=ConnectionQuality.POOR,
+            safety_state=SafetyState.NORMAL, drive_state=DriveState.ACTIVE, operation_mode=OperationMode.AUT,
+            control_mode=ControlMode.JOINT_IMPEDANCE, command_mode=ClientCommandMode.TORQUE,
+            tracking_performance=1.0, measured_position=q, measured_torque=q, commanded_position=q,
+            commanded_torque=q, external_torque=q, ipo_position=q)
+        return _Sample(encode_monitoring(msg, 1))
+
+    def arrive(k, t, done_before):
+        node._done_at = t - done_before
+        skip = node._backlogged(state(k), t)
+        if not skip:
+            node.last_seq = k
+        return skip
+
+    t0 = 100.0
+    # on time: arrivals 1 ms apart with 0.1 ms transport delay, never queued
+    assert not any(arrive(k, t0 + k * 1e-3 + 1e-4, 5e-4) for k in range(50))
+    # a slow cycle: the next state waited 0.3 ms behind it (queued, but still answerable)
+    assert not arrive(50, t0 + 50e-3 + 4e-4, 1e-6)
+    # fallen behind: queued and 1.2 ms past its publication -> skipped, and so is the next queued one
+    assert arrive(51, t0 + 51e-3 + 1.3e-3, 1e-6)
+    assert arrive(52, t0 + 52e-3 + 1.1e-3, 1e-6)
+    # the newest arrives fresh (not queued): answered again
+    assert not arrive(53, t0 + 53e-3 + 1e-4, 4e-4)
+    # late but not queued (the driver's clock re-synchronised): answered
+    assert not arrive(54, t0 + 60e-3 + 1e-4, 5e-4)
+    assert node.backlog_skips == 2
+    node.mode = "lockstep"
+    assert not arrive(55, t0 + 70e-3, 1e-6)  # lockstep answers every state
