@@ -5,7 +5,8 @@ and each writes ``ch6_summary_<name>.json`` with the measured numbers:
 
 - `rotation_figures`: 6.2.1 rotation task (Fig. 6.1-6.2): task error, acceleration energy,
   task-space and null-space kinetic energy per solver, and the ratios to the OSC run;
-- `drill_figures`: drill teaching (Fig. 6.3-6.4): energies, motion of the tool, task error;
+- `drill_figures`: drill teaching (Fig. 6.3-6.4): acceleration and kinetic energy, motion of the
+  tool in the free coordinates, task error, and the numbers of `drill_numbers`;
 - `payload_figures`: 6.2.2 unmodelled payload (Fig. 6.10): acceleration energy and the tool's
   motion, with the sign of its vertical motion per solver;
 - `octagon_figures`: the octagon star (Fig. 6.5-6.8, Table 6.2): path, joint positions,
@@ -73,6 +74,10 @@ class Ch6Series:
         tau: Total motor torque (T, n) [Nm].
         pushed: True where an external wrench acts.
         scaling: The solver's task scaling factors (T, n_tasks) (1 where a task is realised).
+        xd: Tool linear velocity (T, 3) [m/s], world axes.
+        xdd: Tool linear acceleration ``J_p q̈ + J̇_p q̇`` (T, 3) [m/s²], world axes.
+        e: Task 1's error per coordinate (T, m) [task units].
+        active: Active constraint rows of the solver per cycle (T,).
     """
 
     t: FloatArray
@@ -89,6 +94,10 @@ class Ch6Series:
     tau: FloatArray
     pushed: FloatArray
     scaling: FloatArray
+    xd: FloatArray
+    xdd: FloatArray
+    e: FloatArray
+    active: FloatArray
 
 
 def replay(rec: Recording, scenario: ScenarioConfig, robot: RobotConfig) -> Ch6Series:
@@ -105,13 +114,20 @@ def replay(rec: Recording, scenario: ScenarioConfig, robot: RobotConfig) -> Ch6S
     ddx_cmd = np.zeros((n, m))
     ddx = np.zeros((n, m))
     ddx_tau = np.zeros((n, m))
+    xd = np.zeros((n, 3))
+    xdd = np.zeros((n, 3))
+    e = np.zeros((n, m))
     tau = rec["truth/tau_motor"]
     for k in range(n):
         snap = model.update(q[k], dq[k], float(t[k]))
         if k == 0:
             task.reset(snap, float(t[k]))
         terms = task.compute(snap, float(t[k]))
-        x[k] = snap.frame("tcp").p
+        tcp = snap.frame("tcp")
+        x[k] = tcp.p
+        xd[k] = tcp.J[:3] @ dq[k]
+        xdd[k] = tcp.J[:3] @ ddq[k] + tcp.dJdq[:3]
+        e[k] = terms.error
         err[k] = float(np.linalg.norm(terms.error))
         J = terms.J
         MiJT = snap.M_inv @ J.T
@@ -126,7 +142,8 @@ def replay(rec: Recording, scenario: ScenarioConfig, robot: RobotConfig) -> Ch6S
     pushed = np.abs(rec["truth/tau_ext"]).max(axis=1) > PUSH_THRESHOLD
     return Ch6Series(t=t, x=x, error=err, e_acc=rec["acceleration_energy"], e_task=e_task, e_null=e_null,
                      ddx_cmd=ddx_cmd, ddx=ddx, ddx_tau=ddx_tau, q=q, dq=dq, tau=tau,
-                     pushed=pushed.astype(float), scaling=np.atleast_2d(rec["solver/scaling"].T).T)
+                     pushed=pushed.astype(float), scaling=np.atleast_2d(rec["solver/scaling"].T).T,
+                     xd=xd, xdd=xdd, e=e, active=np.asarray(rec["solver/active_rows"], dtype=float))
 
 
 def _entry_scenario(study: StudyResult, entry: StudyEntry) -> tuple[ScenarioConfig, RobotConfig]:
@@ -286,30 +303,161 @@ def _motion_figure(series: dict[str, tuple[Ch6Series, StudyEntry, ScenarioConfig
     return path
 
 
+DRILL_NEWTON_WINDOW = (0.05, 0.07)
+"""Interval after the push's onset [s] over which the tool's initial acceleration is averaged:
+after the task's own transient (ω_n = √K ≈ 32 rad/s for K = 1000), before a limit binds."""
+
+DRILL_VARIANT = "_ext"
+"""Label suffix of the drill runs whose task rows compensate ``J M⁻¹ τ_ext`` (eq. 6.4e); they
+are drawn beside the OSC run in figures of their own (``fig_6_3_ext.png``, ``fig_6_4_ext.png``)."""
+
+
+def newton_acceleration(snap: ModelSnapshot, J: FloatArray, force: FloatArray) -> FloatArray:
+    """Tool acceleration a push ``force`` produces at rest under a task held by OSC [m/s²].
+
+    The task rows ``J ∈ R^{m×nv}`` are held (``J q̈ = 0`` with dynamically consistent
+    redundancy resolution), so ``q̈ = N̄ M⁻¹ J_pᵀ f`` with ``N̄ = I - M⁻¹ Jᵀ Λ J``,
+    ``Λ = (J M⁻¹ Jᵀ)⁻¹`` and ``ẍ = J_p q̈`` (thesis: "ẍ = Λ⁻¹ f_ext in the null space").
+
+    Args:
+        snap: Snapshot at rest.
+        J: Task Jacobian ``J ∈ R^{m×nv}``.
+        force: Force at the TCP ``f ∈ R^3`` [N], world axes.
+
+    Returns:
+        ``ẍ ∈ R^3`` [m/s²], world axes.
+    """
+    Mi = snap.M_inv
+    Jp = snap.frame("tcp").J[:3]
+    a0 = Mi @ (Jp.T @ force)
+    lam = np.linalg.inv(J @ Mi @ J.T)
+    return Jp @ (a0 - Mi @ (J.T @ (lam @ (J @ a0))))
+
+
+def drill_numbers(s: Ch6Series, entry: StudyEntry, robot: RobotConfig) -> dict[str, Any]:
+    """Fig. 6.3-6.4 numbers of one drill run.
+
+    Tool displacement along the push (world x) at the push's end and at the end of the run,
+    peak tool speed, the tool's initial acceleration under the push (averaged over
+    `DRILL_NEWTON_WINDOW`), rotational errors per coordinate (peak, at the push's end, final),
+    energies, null-space motion (joint 7's travel), the share of cycles with active constraint
+    rows, and the maxima against the robot's hardware limits (``|q̇| / v_max``, ``|τ| / τ_max``,
+    the smallest distance to the position range).
+    """
+    on = s.pushed > 0
+    idx = np.flatnonzero(on)
+    end = int(idx[-1]) if on.any() else len(s.t) - 1
+    t_on = float(s.t[idx[0]]) if on.any() else float(s.t[0])
+    win = (s.t >= t_on + DRILL_NEWTON_WINDOW[0]) & (s.t <= t_on + DRILL_NEWTON_WINDOW[1])
+    lim = robot.limits
+    q_min, q_max = np.array(lim.position_min), np.array(lim.position_max)
+    active = s.active > 0
+    stops = [ev for ev in entry.report.get("events", []) if ev["kind"] in ("stop", "reject")]
+    return {
+        **energy_numbers(s),
+        "ok": entry.report["ok"],
+        "solver_failures": entry.report.get("controller", {}).get("solver_failures"),
+        "first_stop_or_reject": stops[0] if stops else None,
+        "push_s": [t_on, float(s.t[end])],
+        "dx_push_end_m": float(s.x[end, 0] - s.x[0, 0]),
+        "dx_final_m": float(s.x[-1, 0] - s.x[0, 0]),
+        "tool_displacement_at_push_end_m": (s.x[end] - s.x[0]).tolist(),
+        "tool_displacement_final_m": (s.x[-1] - s.x[0]).tolist(),
+        "tool_speed_max_m_s": float(np.linalg.norm(s.xd, axis=1).max()),
+        "tool_initial_acceleration_m_s2": s.xdd[win].mean(axis=0).tolist() if win.any() else None,
+        "rotation_error_max_rad": np.abs(s.e).max(axis=0).tolist(),
+        "rotation_error_push_end_rad": s.e[end].tolist(),
+        "rotation_error_final_rad": s.e[-1].tolist(),
+        "kinetic_at_push_end_j": float(s.e_task[end] + s.e_null[end]),
+        "kinetic_final_j": float(s.e_task[-1] + s.e_null[-1]),
+        "joint7_travel_rad": float(np.abs(np.diff(s.q[:, 6])).sum()),
+        "constraint_active_share": float(active.mean()),
+        "constraint_first_active_s": float(s.t[active][0]) if active.any() else None,
+        "velocity_ratio_max": (np.abs(s.dq) / np.array(lim.velocity_max)).max(axis=0).tolist(),
+        "torque_ratio_max": (np.abs(s.tau) / np.array(lim.torque_max)).max(axis=0).tolist(),
+        "position_range_margin_min_rad": float(np.minimum(q_max - s.q, s.q - q_min).min()),
+    }
+
+
+def _drill_figures(series: dict[str, tuple[Ch6Series, StudyEntry, ScenarioConfig]], out_dir: Path,
+                   tag: str = "") -> list[Path]:
+    """Fig. 6.3 (acceleration and kinetic energy) and Fig. 6.4 (motion, task error) as in the thesis."""
+    colours = {name: f"C{i}" for i, name in enumerate(series)}
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+    # The thesis amplifies OSC's kinetic energy x20 in Fig. 6.3(b); here the runs share one
+    # scale (OSC's is not the smallest once the velocity limits bind).
+    for name, (s, _, _) in series.items():
+        ax[0].plot(s.t, s.e_acc, lw=1.0, color=colours[name], label=name)
+        ax[1].plot(s.t, s.e_task + s.e_null, lw=1.0, color=colours[name], label=name)
+    ax[0].set_ylabel("acceleration energy ½τᵀM⁻¹τ")
+    ax[0].set_yscale("log")
+    ax[0].set_ylim(bottom=1e-4)
+    ax[1].set_ylabel("kinetic energy ½q̇ᵀMq̇ [J]")
+    for a, panel in zip(ax, "ab", strict=True):
+        _shade(a, next(iter(series.values()))[0])
+        a.set_xlabel(f"t [s]\n({panel})")
+        a.legend(fontsize=7)
+    fig.suptitle(f"Fig. 6.3{tag}: drill teaching, 10 N along +x for 400 ms (green: push)", fontsize=10)
+    fig.tight_layout()
+    p3 = out_dir / f"fig_6_3{tag}.png"
+    fig.savefig(p3, dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+    styles = ("-", "--", ":")
+    for name, (s, _, _) in series.items():
+        for k, lab in enumerate("xyz"):
+            ax[0].plot(s.t, (s.x[:, k] - s.x[0, k]) * 1e3, ls=styles[k], lw=1.0, color=colours[name],
+                       label=f"{name} {lab}")
+        for k in range(s.e.shape[1]):
+            ax[1].plot(s.t, np.degrees(s.e[:, k]), ls=styles[k], lw=1.0, color=colours[name],
+                       label=f"{name} e_{'xy'[k] if s.e.shape[1] == 2 else k}")
+    ax[0].set_ylabel("tool motion Δx, Δy, Δz [mm]")
+    ax[1].set_ylabel("orientation error [deg]")
+    for a, panel in zip(ax, "ab", strict=True):
+        _shade(a, next(iter(series.values()))[0])
+        a.set_xlabel(f"t [s]\n({panel})")
+        a.legend(fontsize=6, ncol=2)
+    fig.suptitle(f"Fig. 6.4{tag}: (a) motion in the Cartesian null space, (b) task error (green: push)",
+                 fontsize=10)
+    fig.tight_layout()
+    p4 = out_dir / f"fig_6_4{tag}.png"
+    fig.savefig(p4, dpi=110)
+    plt.close(fig)
+    return [p3, p4]
+
+
 def drill_figures(study: StudyResult, out_dir: Path) -> list[Path]:
-    """Fig. 6.3 (acceleration and kinetic energy) and Fig. 6.4 (tool motion, task error)."""
+    """Fig. 6.3 (acceleration and kinetic energy) and Fig. 6.4 (tool motion, task error).
+
+    Runs labelled with the `DRILL_VARIANT` suffix get figures of their own beside the runs
+    without a ``τ_ext`` term whose label is their base (``dcts_ext`` beside ``osc``). The summary
+    holds `drill_numbers` per run and, under ``newton``, the tool acceleration
+    `newton_acceleration` predicts at the start for the scenario's push.
+    """
     series = _series(study)
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [
-        _pair_figure(series, out_dir / "fig_6_3.png", "Fig. 6.3: drill teaching, 10 N along +x",
-                     ("e_acc", "acceleration energy ½τᵀM⁻¹τ"), ("e_null", "null-space kinetic energy [J]")),
-        _motion_figure(series, out_dir / "fig_6_4a.png", "Fig. 6.4(a): tool motion (free coordinates)"),
-        _pair_figure(series, out_dir / "fig_6_4b.png", "Fig. 6.4(b): task error",
-                     ("error", "orientation error [rad]"), ("e_task", "task-space kinetic energy [J]")),
-    ]
+    main = {k: v for k, v in series.items() if not k.endswith(DRILL_VARIANT)}
+    ext = {k: v for k, v in series.items() if k.endswith(DRILL_VARIANT)}
+    paths = _drill_figures(main or series, out_dir)
+    if ext:
+        ref = {k: v for k, v in main.items() if v[2].controller.solver.kind == "augmented"}
+        paths += _drill_figures({**ref, **ext}, out_dir, DRILL_VARIANT)
     summary: dict[str, Any] = {}
+    robot: RobotConfig | None = None
     for k, (s, e, _) in series.items():
-        on = s.pushed > 0
-        end = int(np.flatnonzero(on)[-1]) if on.any() else len(s.t) - 1
-        # Why a run is not ok: the first stop of the robot and the first rejected command (the
-        # free null space drifts a joint out of its range: the drill scenario has no joint limits).
-        stops = [ev for ev in e.report.get("events", []) if ev["kind"] in ("stop", "reject")]
-        summary[k] = {**energy_numbers(s), "ok": e.report["ok"],
-                      "solver_failures": e.report.get("controller", {}).get("solver_failures"),
-                      "first_stop_or_reject": stops[0] if stops else None,
-                      "tool_displacement_at_push_end_m": (s.x[end] - s.x[0]).tolist(),
-                      "kinetic_at_push_end_j": float(s.e_task[end] + s.e_null[end]),
-                      "error_max": float(s.error.max())}
+        robot = _entry_scenario(study, e)[1]
+        summary[k] = drill_numbers(s, e, robot)
+    sc0 = next(iter(series.values()))[2]
+    if robot is not None and sc0.sim.wrenches:
+        model = RobotModel(robot)
+        task = build_task(sc0.controller.tasks[0], model)
+        snap = model.update(np.array(sc0.initial.q), np.zeros(model.nv), 0.0)
+        task.reset(snap, 0.0)
+        force = np.array(sc0.sim.wrenches[0].force, dtype=float)
+        summary["newton"] = {"force_n": force.tolist(),
+                             "tool_acceleration_m_s2": newton_acceleration(snap, task.compute(snap, 0.0).J,
+                                                                           force).tolist()}
     paths.append(_write_summary(out_dir, "drill", summary))
     return paths
 
