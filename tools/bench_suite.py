@@ -2,9 +2,9 @@
 
 Usage::
 
-    .venv/bin/python tools/bench_suite.py --quick          # a subset, about 2-4 min
-    .venv/bin/python tools/bench_suite.py                  # the full set
-    .venv/bin/python tools/bench_suite.py --cpu 1 --out out/bench_suite   # pinned (quiet machine)
+    .venv/bin/python tools/bench_suite.py --quick    # a subset, under a minute (0.8 s of motion a case)
+    .venv/bin/python tools/bench_suite.py            # the full set, about 7 min
+    .venv/bin/python tools/bench_suite.py --cpu 1 --out out/bench_suite_quiet   # a quiet machine
 
 Prints markdown tables and writes ``suite.json``, ``suite.md``, ``scaling_dof.png`` and
 ``scaling_rows.png`` into ``--out`` (default ``out/bench_suite``). Not a test.
