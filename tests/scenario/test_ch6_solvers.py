@@ -17,8 +17,10 @@ from service.scenario.recording import Recording
 from service.scenario.runner import run_scenario
 from service.scenario.study import run_study
 from service.scenario.thesis.ch6 import (
+    DRILL_NEWTON_WINDOW,
     Ch6Series,
     energy_numbers,
+    newton_acceleration,
     path_distance,
     replay,
     rest_energy_ratios,
@@ -163,6 +165,73 @@ def test_payload_short(tmp_path: Path) -> None:
     assert dz["qp_md"] > 0.01
 
 
+def test_drill_starts_perpendicular_and_joint7_outside_the_task() -> None:
+    """The drill (tool z) points straight down at the start, so the task's world-x/y rotation rows
+    do not contain joint 7 (a tilted start put it there, and QP-MT spun the light joint)."""
+    cfg, robot = load_scenario(SCEN / "ch6_drill.yaml")
+    f = RobotModel(robot).update(np.array(cfg.initial.q), np.zeros(7), 0.0).frame("tcp")
+    assert np.allclose(f.R[:, 2], [0.0, 0.0, -1.0], atol=1e-7)
+    assert np.abs(f.J[[3, 4], 6]).max() < 1e-7
+
+
+def test_newton_acceleration_against_constrained_dynamics() -> None:
+    """`newton_acceleration` equals the tool acceleration of the constrained dynamics
+    ``[M Jᵀ; J 0] [q̈; -λ] = [J_pᵀ f; 0]`` (Gauss's principle with the task rows held), solved
+    independently as one linear system, at random states."""
+    robot = load_robot_config(ROOT / "configs" / "robots" / "iiwa14" / "robot.yaml")
+    model = RobotModel(robot)
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        snap = model.update(rng.uniform(-1.5, 1.5, 7), np.zeros(7), 0.0)
+        f = snap.frame("tcp")
+        J = f.J[[3, 4]]
+        force = rng.normal(size=3) * 10.0
+        kkt = np.block([[snap.M, J.T], [J, np.zeros((2, 2))]])
+        ddq = np.linalg.solve(kkt, np.concatenate([f.J[:3].T @ force, np.zeros(2)]))[:7]
+        assert np.allclose(newton_acceleration(snap, J, force), f.J[:3] @ ddq, rtol=1e-8, atol=1e-10)
+
+
+def test_drill_short(tmp_path: Path) -> None:
+    """The first 155 ms of the drill push (Fig. 6.3-6.4): every run ok within the hardware
+    velocity limits; OSC and QP-MT move the tool with the force, QP-MD first against it, with far
+    more kinetic energy; DCTS equals OSC while no limit binds; with τ_ext in its rows DCTS holds the
+    orientation and the tool accelerates as Newton says (ẍ = Λ⁻¹ f, `newton_acceleration`)."""
+    cfg, robot = load_scenario(SCEN / "ch6_drill.yaml")
+    snap = RobotModel(robot).update(np.array(cfg.initial.q), np.zeros(7), 0.0)
+    f = snap.frame("tcp")
+    a_newton = newton_acceleration(snap, f.J[[3, 4]], np.array(cfg.sim.wrenches[0].force))
+    v_max = np.array(robot.limits.velocity_max)
+    out: dict[str, dict[str, Any]] = {}
+    series: dict[str, Ch6Series] = {}
+    no_ext = {"external_torque_in_tasks": False}
+    for label, solver in (("osc", OSC), ("dcts", {"kind": "dcts"}), ("qp_mt", {**QP_MT, **no_ext}),
+                          ("qp_md", {**QP_MD, **no_ext}), ("dcts_ext", DCTS)):
+        report, s = _run("ch6_drill.yaml", tmp_path / label, solver, duration=0.35)
+        assert report["ok"]
+        on = np.flatnonzero(s.pushed > 0)
+        win = (s.t >= s.t[on[0]] + DRILL_NEWTON_WINDOW[0]) & (s.t <= s.t[on[0]] + DRILL_NEWTON_WINDOW[1])
+        series[label] = s
+        out[label] = {"dx_mm": 1e3 * float(s.x[-1, 0] - s.x[0, 0]),
+                      "kinetic_j": float(s.e_task[-1] + s.e_null[-1]),
+                      "error_max_deg": float(np.degrees(np.abs(s.e).max())),
+                      "v_ratio": float((np.abs(s.dq) / v_max).max()), "a0": s.xdd[win].mean(axis=0).tolist(),
+                      "active": float(s.active.mean())}
+    print("drill short:", json.dumps(out), "newton", a_newton.tolist())
+    for v in out.values():
+        assert v["v_ratio"] <= 1.0 + 1e-3
+    osc, dcts, mt, md, ext = (out[k] for k in ("osc", "dcts", "qp_mt", "qp_md", "dcts_ext"))
+    assert osc["dx_mm"] > 10.0 and mt["dx_mm"] > 10.0
+    assert md["a0"][0] < 0.0  # QP-MD first accelerates the tool against the push (Fig. 6.4(a))
+    assert md["kinetic_j"] > 5.0 * osc["kinetic_j"]
+    assert osc["active"] == 0.0 and dcts["active"] == 0.0
+    assert np.allclose(series["dcts"].x, series["osc"].x, atol=1e-5)
+    # Without τ_ext the push turns the tool alike for every solver (thesis: "lose its desired
+    # orientation", similar task errors); with it the rows hold the orientation (eq. 2.9, Λ_d = I).
+    assert osc["error_max_deg"] > 3.0 and md["error_max_deg"] > 3.0
+    assert ext["error_max_deg"] < 0.2
+    assert np.allclose(ext["a0"], a_newton, rtol=0.0, atol=0.1 * np.linalg.norm(a_newton))
+
+
 TAU_TOL = 0.05
 """Margin on the 100 Nm of the true motor torque [Nm]: it carries the simulator's own gravity
 compensation, which differs from the controller model's by a few mNm (measured up to 9 mNm)."""
@@ -224,6 +293,16 @@ def test_full_studies(tmp_path: Path, name: str) -> None:
         assert ratio["qp_md"] > 8.0 and ratio["dcts"] == pytest.approx(1.0, rel=1e-3)
         assert 40.0 < ratio["qp_md_b"] < 60.0
         assert summ["osc"]["null_kinetic_max_j"] < 1e-2 * summ["qp_mt"]["null_kinetic_max_j"]
+    elif name == "drill":
+        for label in ("osc", "dcts", "qp_mt", "qp_md", "dcts_ext", "qp_mt_ext", "qp_md_ext"):
+            run = summ[label]
+            assert run["ok"] and run["first_stop_or_reject"] is None
+            assert max(run["velocity_ratio_max"]) <= 1.0 + 1e-3
+            assert max(run["torque_ratio_max"]) <= 1.0 and run["position_range_margin_min_rad"] > 0.0
+        assert summ["osc"]["dx_push_end_m"] > 0.05 and summ["qp_mt"]["dx_push_end_m"] > 0.05
+        assert summ["qp_md"]["dx_push_end_m"] < 0.0
+        assert summ["qp_md"]["kinetic_at_push_end_j"] > 5.0 * summ["osc"]["kinetic_at_push_end_j"]
+        assert summ["qp_md"]["acceleration_energy_mean"] > 2.0 * summ["osc"]["acceleration_energy_mean"]
     elif name == "payload":
         assert summ["osc"]["vertical"] == "down" and summ["dcts"]["vertical"] == "down"
         assert summ["qp_md"]["vertical"] == "up"
