@@ -379,7 +379,9 @@ def run_cell(cell: Path, tmp: Path, tag: str, driver_args: list[str], timeout: f
     summary = tmp / f"summary_{tag}.json"
     lat = tmp / f"latency_{tag}.npy"
     log = (tmp / f"{tag}.log").open("ab")
-    ctl = subprocess.Popen([*phri, "controller", str(cell)], stdout=log, stderr=log)
+    ctl_summary = tmp / f"controller_{tag}.json"
+    ctl = subprocess.Popen([*phri, "controller", str(cell), "--summary", str(ctl_summary)], stdout=log,
+                           stderr=log)
     drv = subprocess.Popen([*phri, "driver", str(cell), *driver_args, "--summary", str(summary),
                             "--latency-log", str(lat)], stdout=log, stderr=log)
     try:
@@ -399,6 +401,10 @@ def run_cell(cell: Path, tmp: Path, tag: str, driver_args: list[str], timeout: f
         log.close()
     st: dict[str, Any] = json.loads(summary.read_text())
     st["latency_all_us"] = stats_us(np.load(lat))
+    if ctl_summary.is_file():
+        c = json.loads(ctl_summary.read_text())
+        st["controller_summary"] = {k: c.get(k) for k in ("dispatch", "compute_us", "reply_us", "late",
+                                                           "backlog_skips", "skipped", "cycles")}
     return st
 
 
@@ -417,6 +423,7 @@ def realtime_result(st: dict[str, Any]) -> dict[str, Any]:
         "overruns": st["overruns"],
         "resyncs": st["resyncs"],
         "cycles": st["cycles"],
+        "controller": st.get("controller_summary"),
     }
 
 
