@@ -43,6 +43,7 @@ from pydantic import Field, field_validator
 
 from service.config.base import StrictModel
 from service.constraints.base import Constraint
+from service.constraints.stack import ConstraintStack
 from service.errors import ConfigError, ShapeError, SolverError, check_shape
 from service.model.snapshot import FloatArray, ModelSnapshot
 from service.solvers import _lapack as lapack
@@ -417,11 +418,14 @@ class ConstraintBlock:
         self.constraints = list(constraints)
         self.m = sum(c.dim for c in self.constraints)
         m = self.m
-        self.J = np.zeros((m, nv))
+        # The constraints write their rows into one stack and its shaping runs once for all rows
+        # (the SJS path's `ConstraintStack`); J, c̈_min and c̈_max are views of its buffers.
+        self.stack = ConstraintStack(self.constraints, nv) if m else None
+        self.J = self.stack.J if self.stack is not None else np.zeros((0, nv))
         self.lo = np.full(m, -np.inf)
         self.hi = np.full(m, np.inf)
-        self.ddc_min = np.full(m, -np.inf)
-        self.ddc_max = np.full(m, np.inf)
+        self.ddc_min = self.stack.lo if self.stack is not None else np.zeros(0)
+        self.ddc_max = self.stack.hi if self.stack is not None else np.zeros(0)
         self.drift = np.zeros(m)
         self._Ja = np.zeros(m)
         self._ok = np.zeros(m, dtype=bool)
@@ -442,17 +446,13 @@ class ConstraintBlock:
         Raises:
             SolverError: If a constraint gives a non-finite row or an empty box (``c̈_min > c̈_max``).
         """
-        if not self.m:
+        stack = self.stack
+        if stack is None:
             return
-        for c, sl in zip(self.constraints, self.slices, strict=True):
-            rows = c.compute(snap, dt)
-            self.J[sl] = rows.J
-            self.drift[sl] = rows.dJdq
-            self.ddc_min[sl] = rows.ddc_min
-            self.ddc_max[sl] = rows.ddc_max
+        stack.compute(snap, dt)
         drift = self.drift
         np.dot(self.J, a_ext, out=self._Ja)
-        drift += self._Ja
+        np.add(stack.dJdq, self._Ja, out=drift)
         np.subtract(self.ddc_min, drift, out=self.lo)
         np.subtract(self.ddc_max, drift, out=self.hi)
         # One comparison catches an empty box and any NaN that reached the bounds (NaN compares
