@@ -23,9 +23,15 @@ Q_MAX = np.array(ROBOT.limits.position_max)
 ACTIVE, STOP1 = 4.0, 2.0
 
 
-def _cpus():
+def _cpus(mode):
+    """The recommended placement (configs/cells/README.md): realtime on one CPU under SCHED_FIFO
+    (a warning and normal scheduling without the privilege), lockstep on one CPU each."""
     cpus = sorted(os.sched_getaffinity(0))
-    return ({"cpu": [cpus[0]]}, {"cpu": [cpus[1]]}) if len(cpus) >= 2 else ({}, {})
+    if len(cpus) < 2:
+        return {}, {}
+    if mode == "realtime":
+        return {"cpu": [cpus[0]], "rt_priority": 10}, {"cpu": [cpus[0]], "rt_priority": 10}
+    return {"cpu": [cpus[0]]}, {"cpu": [cpus[1]]}
 
 
 MODES = [
@@ -36,7 +42,7 @@ MODES = [
 
 
 def _cell(tmp_path, mode):
-    drv_cpu, ctl_cpu = _cpus()
+    drv_cpu, ctl_cpu = _cpus(mode)
     cell = write_cell(tmp_path, mode=mode)
     data = yaml.safe_load(cell.read_text())
     data["robots"][0]["driver"].update(drv_cpu)

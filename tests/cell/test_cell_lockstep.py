@@ -32,7 +32,7 @@ def test_lockstep_processes_reproduce_inprocess_trajectory(tmp_path):
         assert ctl.wait(timeout=30) == 0, ctl.log()
     st = json.loads(summary.read_text())
     assert st["dispatch"] == "callback"  # answered on Zenoh's thread, no hand-off
-    assert st["duplicates"] == 0 and st["decode"]["rejected"] == {}
+    assert st["decode"]["rejected"] == {} and st["backlog_skips"] == 0
     got = np.load(series)
     assert got["truth/q"].shape == ref["truth/q"].shape == (steps, 7)
     for ch in CHANNELS:
