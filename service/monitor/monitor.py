@@ -3,9 +3,24 @@
 It never sits in a control loop: it reads ``<cell>/*/fri/state``, ``<cell>/*/control/diag`` and
 ``<cell>/*/geometry/critical_points`` from ring channels (a slow monitor drops its own oldest
 samples, it never pushes back on the publishers), keeps states decimated to ``rate_hz``, and
-every ``batch_s`` sends each time series as one ``send_columns`` batch. The recording is flushed
-every ``flush_s`` and disconnected on SIGTERM/SIGINT, so an ``.rrd`` file is complete after a
-clean stop and keeps everything up to the last flush after a hard kill.
+every ``batch_s`` of a robot's time sends each time series as one ``send_columns`` batch and
+flushes the recording (`MonitorNode.flush`); ``flush_s`` of wall time without a flush (no data
+arriving) flushes too. The recording is disconnected on SIGTERM/SIGINT, so an ``.rrd`` file is
+complete after a clean stop and keeps everything up to the last flush after a hard kill.
+
+Memory stays bounded over a run of any length (RSS flat after warm-up):
+
+- the ``.rrd`` file sink writes no footer (``write_footer=False``): the footer's manifest holds
+  metadata of every chunk in memory until the file is closed, which grows with the recording.
+  The file is a complete, valid recording without it (the viewer and ``rerun.chunk.RrdReader``
+  read it); ``rerun rrd optimize <file> > <out>`` writes a compacted copy with a manifest where
+  random access matters;
+- the chunk batcher is driven by robot time, not by its wall-clock tick (`BATCHER_TICK` is only
+  a backstop): each flush holds ``batch_s`` of robot time whatever the rate the messages arrive
+  at (a burst after a stall, a lockstep cell faster than real time), so chunk sizes and the
+  allocator's working set are the same at any feed speed;
+- every buffer is bounded: time-series rows live until the next batch, trails keep their last
+  `REFERENCE_TRAIL` / `TCP_TRAIL` points, static geometry is logged once.
 
 3D cell (``world/<robot>/...``, each robot in its base frame placed by the cell's collision
 scene): link capsules, skeleton and TCP trail, the cones of rotational limits at their frame
@@ -48,6 +63,7 @@ import socket
 import subprocess
 import time
 from dataclasses import dataclass, field
+from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
@@ -109,6 +125,8 @@ MODE_COLORS = {0: [150, 150, 150], 1: [230, 60, 40], 2: [250, 190, 30], 3: [40, 
 """Colour of a TIMC active waypoint per mode (done, interaction, transition, trajectory)."""
 REFERENCE_TRAIL = 400
 """Points kept in a reference's trail."""
+TCP_TRAIL = 400
+"""Points kept in the TCP trail."""
 CP_SERIES = ("geometry/distance_min", "geometry/valid_rows")
 """Series (under ``<robot>/``) logged from the critical points."""
 CONE_LENGTH = 0.15
@@ -117,6 +135,11 @@ CONE_LENGTH = 0.15
 
 SPAWN_TIMEOUT = 20.0
 """Time a spawned viewer gets to listen [s]."""
+BATCHER_TICK = 30.0
+"""Wall-clock tick of the Rerun chunk batcher [s]: a backstop only; the monitor flushes every
+``batch_s`` of robot time (and after ``flush_s`` of wall time without a flush)."""
+FLUSH_TIMEOUT = 2.0
+"""Longest wait of one flush for the sinks [s] (a stalled viewer connection)."""
 
 
 def _wait_listening(port: int, proc: subprocess.Popen[bytes], *, timeout: float) -> None:
@@ -226,6 +249,8 @@ class RobotStreams:
         self.t0: float | None = None
         self.next_cp_scene = -np.inf
         self.next_cp_row = -np.inf
+        self.next_flush: float | None = None
+        """Robot time [s] of the next batch and flush (None: at the first message)."""
 
     def energies(self, q: np.ndarray, dq: np.ndarray, t: float) -> tuple[float, np.ndarray]:
         """Null-space kinetic energy [J] of the first task and gravity ``g(q)`` [Nm] at ``(q, q̇)``.
@@ -290,9 +315,13 @@ class MonitorNode:
         self.stats = DecodeStats()
         self.batches = 0
         self.flushes = 0
+        self.last_flush = time.monotonic()
+        """Wall time (monotonic) [s] of the last flush."""
         self._viewer: subprocess.Popen[bytes] | None = None
         self._peers = 0
-        self.stream = rr.RecordingStream(f"phri_{cell.name}")
+        self.stream = rr.RecordingStream(
+            f"phri_{cell.name}",
+            batcher_config=rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=BATCHER_TICK)))
 
     # ------------------------------------------------------------------ rerun setup
 
@@ -348,7 +377,7 @@ class MonitorNode:
         bp = self.blueprint()
         if self.output == "rrd":
             self.rrd.parent.mkdir(parents=True, exist_ok=True)
-            self.stream.save(str(self.rrd), default_blueprint=bp)
+            self.stream.save(str(self.rrd), default_blueprint=bp, write_footer=False)
             log.info("monitor writing %s", self.rrd)
         elif self.output == "spawn":
             exe = shutil.which("rerun")
@@ -469,30 +498,22 @@ class MonitorNode:
         subs = (states, diags, points)
         presence = Presence(session, cell_process(self.cell.name, "monitor"), self.status,
                             heartbeat_period=self.cell.timing.heartbeat_period)
-        next_batch = time.monotonic() + cfg.batch_s
-        next_flush = time.monotonic() + cfg.flush_s
+        self.last_flush = time.monotonic()
         try:
             while not stop:
                 self._drain(*subs)
                 presence.tick()
-                now = time.monotonic()
                 self._peers = len(session.info.peers_zid())
-                if now >= next_batch:
-                    next_batch = now + cfg.batch_s
-                    self.send_batches()
-                if now >= next_flush:
-                    next_flush = now + cfg.flush_s
-                    self.stream.flush()
-                    self.flushes += 1
+                if time.monotonic() - self.last_flush >= cfg.flush_s:
+                    self.flush()  # nothing arrived for a while: what is buffered goes out
                 time.sleep(0.01)
             self._drain(*subs)
-            self.send_batches()
         finally:
             presence.tick()
             presence.close()
             undeclare(*subs)
             close_session(session)
-            self.stream.flush()
+            self.flush()
             self.stream.disconnect()
             if self._viewer is not None:
                 log.info("viewer left running (pid %d)", self._viewer.pid)
@@ -533,12 +554,33 @@ class MonitorNode:
         if topic == "state":
             rs.states += 1
             self.on_state(rs, msg)
+            self._flush_due(rs, msg.seq * rs.dt)
         elif topic == "diag":
             rs.diags += 1
             self.on_diag(rs, msg)
         else:
             rs.critical += 1
             self.on_critical_points(rs, msg)
+
+    def _flush_due(self, rs: RobotStreams, t: float) -> None:
+        """Flush when the robot time ``t`` [s] of ``rs``'s states reached its next batch.
+
+        The states (every cycle, commanding or not) are the robot's clock; diagnostics and
+        critical points ride along. A clock that jumps back (a restarted driver) starts over.
+        """
+        batch = self.cell.monitor.batch_s
+        if rs.next_flush is None or t < rs.next_flush - 2.0 * batch:
+            rs.next_flush = t + batch
+        elif t >= rs.next_flush:
+            rs.next_flush = t + batch
+            self.flush()
+
+    def flush(self) -> None:
+        """Send every buffered series (`send_batches`) and flush the recording to its sinks."""
+        self.send_batches()
+        self.stream.flush(timeout_sec=FLUSH_TIMEOUT)
+        self.flushes += 1
+        self.last_flush = time.monotonic()
 
     def on_state(self, rs: RobotStreams, msg: Any) -> None:
         """Buffer one monitoring message (decimated) and log the 3D scene when due."""
@@ -648,7 +690,7 @@ class MonitorNode:
         """Log the robot's capsules, skeleton, TCP trail, cones and moving obstacles at robot time ``t``."""
         pts, tcp = rs.scene.update(q)
         rs.trail.append(tcp)
-        if len(rs.trail) > 400:
+        if len(rs.trail) > TCP_TRAIL:
             del rs.trail[0]
         s = self.stream
         s.set_time("robot_time", duration=t)
