@@ -106,6 +106,8 @@ class CircleReference(Reference):
         self.radius = radius
         self.u = u.copy()
         self.w = w.copy()
+        self._u = tuple(float(x) for x in self.u)
+        self._w = tuple(float(x) for x in self.w)
         self.omega = angular_speed
         self.phase = phase
         self.start_delay = start_delay
@@ -146,10 +148,14 @@ class CircleReference(Reference):
         th, dth, ddth = self.angle(t)
         c, s = math.cos(th), math.sin(th)
         r = self.radius
-        u, w = self.u, self.w
-        for i in range(3):
-            radial = c * u[i] + s * w[i]
-            tangent = -s * u[i] + c * w[i]
-            self.x[i] = self.centre[i] + r * radial
-            self.dx[i] = r * dth * tangent
-            self.ddx[i] = r * ddth * tangent - r * dth * dth * radial
+        # Float arithmetic on Python floats, one slice write per array (numpy scalar access
+        # costs more than the arithmetic here).
+        u0, u1, u2 = self._u
+        w0, w1, w2 = self._w
+        c0, c1, c2 = self.centre.tolist()
+        a0, a1, a2 = c * u0 + s * w0, c * u1 + s * w1, c * u2 + s * w2  # radial
+        t0, t1, t2 = c * w0 - s * u0, c * w1 - s * u1, c * w2 - s * u2  # tangent
+        v, at, ar = r * dth, r * ddth, r * dth * dth
+        self.x[:] = (c0 + r * a0, c1 + r * a1, c2 + r * a2)
+        self.dx[:] = (v * t0, v * t1, v * t2)
+        self.ddx[:] = (at * t0 - ar * a0, at * t1 - ar * a1, at * t2 - ar * a2)
