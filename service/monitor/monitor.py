@@ -1,8 +1,8 @@
 """The Rerun monitor process: subscribes to every robot's state and diagnostics and logs them.
 
 It never sits in a control loop: it reads ``<cell>/*/fri/state``, ``<cell>/*/control/diag`` and
-``<cell>/*/geometry/critical_points`` from ring channels (a slow monitor drops its own oldest
-samples, it never pushes back on the publishers), keeps states decimated to ``rate_hz``, and
+``<cell>/*/geometry/critical_points`` into bounded inboxes (`Inbox`: a slow monitor drops its own
+oldest samples, it never pushes back on the publishers), keeps states decimated to ``rate_hz``, and
 every ``batch_s`` of a robot's time sends each time series as one ``send_columns`` batch and
 flushes the recording (`MonitorNode.flush`); ``flush_s`` of wall time without a flush (no data
 arriving) flushes too. The recording is disconnected on SIGTERM/SIGINT, so an ``.rrd`` file is
@@ -19,6 +19,9 @@ Memory stays bounded over a run of any length (RSS flat after warm-up):
   a backstop): each flush holds ``batch_s`` of robot time whatever the rate the messages arrive
   at (a burst after a stall, a lockstep cell faster than real time), so chunk sizes and the
   allocator's working set are the same at any feed speed;
+- the inboxes hold copies of the payloads, not Zenoh samples: a received sample pins its whole
+  receive buffer (tens of KiB for a message of a few hundred bytes), so a ring of samples
+  grew by ~30 MiB per second of lag when the monitor was starved of CPU;
 - every buffer is bounded: time-series rows live until the next batch, trails keep their last
   `REFERENCE_TRAIL` / `TCP_TRAIL` points, static geometry is logged once.
 
@@ -62,6 +65,7 @@ import shutil
 import socket
 import subprocess
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from datetime import timedelta
 from pathlib import Path
@@ -71,7 +75,6 @@ import numpy as np
 import pinocchio as pin
 import rerun as rr
 import rerun.blueprint as rrb
-import zenoh
 
 from drivers.fri.wire import DecodeError, DecodeStats, decode_monitoring
 from geometry.messages import decode_critical_points
@@ -140,6 +143,8 @@ BATCHER_TICK = 30.0
 ``batch_s`` of robot time (and after ``flush_s`` of wall time without a flush)."""
 FLUSH_TIMEOUT = 2.0
 """Longest wait of one flush for the sinks [s] (a stalled viewer connection)."""
+INBOX = {"state": 8192, "diag": 4096, "critical_points": 4096}
+"""Messages each inbox holds (the oldest are dropped beyond)."""
 
 
 def _wait_listening(port: int, proc: subprocess.Popen[bytes], *, timeout: float) -> None:
@@ -163,6 +168,46 @@ def _wait_listening(port: int, proc: subprocess.Popen[bytes], *, timeout: float)
 def has_display() -> bool:
     """True when a graphical display is available."""
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+class Inbox:
+    """Received messages of one topic waiting for the monitor: ``(key, payload)`` copies, bounded.
+
+    `put` is the Zenoh subscriber's callback (a Zenoh thread): it copies the payload out of the
+    sample at once, so that the sample's receive buffer is released (a sample pins the whole
+    buffer it arrived in, tens of KiB). Beyond ``capacity`` the oldest message is dropped and
+    counted. ``deque`` appends and pops are atomic, the monitor's thread takes with `get`.
+
+    Args:
+        capacity: Messages held (> 0).
+
+    Raises:
+        PhriError: ``capacity`` not positive.
+    """
+
+    def __init__(self, capacity: int) -> None:
+        if capacity <= 0:
+            raise PhriError(f"monitor: inbox capacity must be > 0, got {capacity}")
+        self.capacity = capacity
+        self._queue: deque[tuple[str, bytes]] = deque(maxlen=capacity)
+        self.dropped = 0
+        """Messages dropped because the inbox was full."""
+
+    def put(self, sample: Any) -> None:
+        """Keep a copy of ``sample``'s key and payload (a ``zenoh.Sample``)."""
+        if len(self._queue) == self.capacity:
+            self.dropped += 1
+        self._queue.append((str(sample.key_expr), sample.payload.to_bytes()))
+
+    def get(self) -> tuple[str, bytes] | None:
+        """The oldest message, or None when empty."""
+        try:
+            return self._queue.popleft()
+        except IndexError:
+            return None
+
+    def __len__(self) -> int:
+        return len(self._queue)
 
 
 @dataclass
@@ -317,6 +362,8 @@ class MonitorNode:
         self.flushes = 0
         self.last_flush = time.monotonic()
         """Wall time (monotonic) [s] of the last flush."""
+        self.inboxes = {topic: Inbox(n) for topic, n in INBOX.items()}
+        """Received messages per topic (``state``, ``diag``, ``critical_points``)."""
         self._viewer: subprocess.Popen[bytes] | None = None
         self._peers = 0
         self.stream = rr.RecordingStream(
@@ -481,6 +528,7 @@ class MonitorNode:
             "batches": self.batches,
             "flushes": self.flushes,
             "decode": {"accepted": self.stats.accepted, "rejected": dict(self.stats.rejected)},
+            "dropped": {topic: inbox.dropped for topic, inbox in self.inboxes.items()},
         }
 
     # ------------------------------------------------------------------ run
@@ -490,24 +538,21 @@ class MonitorNode:
         cfg = self.cell.monitor
         self._open_output()
         session = open_session(self.cell.monitor_bus())
-        states = session.declare_subscriber(f"{self.cell.name}/*/fri/state", zenoh.handlers.RingChannel(8192))
-        diags = session.declare_subscriber(f"{self.cell.name}/*/control/diag",
-                                           zenoh.handlers.RingChannel(4096))
-        points = session.declare_subscriber(f"{self.cell.name}/*/geometry/critical_points",
-                                            zenoh.handlers.RingChannel(4096))
-        subs = (states, diags, points)
+        keys = {"state": "fri/state", "diag": "control/diag", "critical_points": "geometry/critical_points"}
+        subs = [session.declare_subscriber(f"{self.cell.name}/*/{keys[topic]}", self.inboxes[topic].put)
+                for topic in keys]
         presence = Presence(session, cell_process(self.cell.name, "monitor"), self.status,
                             heartbeat_period=self.cell.timing.heartbeat_period)
         self.last_flush = time.monotonic()
         try:
             while not stop:
-                self._drain(*subs)
+                self._drain()
                 presence.tick()
                 self._peers = len(session.info.peers_zid())
                 if time.monotonic() - self.last_flush >= cfg.flush_s:
                     self.flush()  # nothing arrived for a while: what is buffered goes out
                 time.sleep(0.01)
-            self._drain(*subs)
+            self._drain()
         finally:
             presence.tick()
             presence.close()
@@ -524,10 +569,10 @@ class MonitorNode:
         prefix = key.rsplit("/", 2)[0]
         return self.by_prefix.get(prefix)
 
-    def _drain(self, states: Any, diags: Any, points: Any) -> None:
-        for topic, sub in (("state", states), ("diag", diags), ("critical_points", points)):
-            while (sample := sub.try_recv()) is not None:
-                self.handle(topic, str(sample.key_expr), sample.payload.to_bytes())
+    def _drain(self) -> None:
+        for topic, inbox in self.inboxes.items():
+            while (msg := inbox.get()) is not None:
+                self.handle(topic, *msg)
 
     def handle(self, topic: str, key: str, payload: bytes) -> None:
         """Decode and log one received message; malformed ones are counted by reason.

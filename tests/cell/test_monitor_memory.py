@@ -2,21 +2,28 @@
 
 The feed (`service.monitor.feed`) gives the monitor a cell's states (1 kHz) and diagnostics
 (100 Hz) straight into `MonitorNode.handle`, as fast as it takes them; the RSS runs are in a
-fresh interpreter so that the resident set is the monitor's alone.
+fresh interpreter so that the resident set is the monitor's alone. The monitor's inboxes hold
+copies of what Zenoh delivers, so a lagging monitor does not pin Zenoh's receive buffers.
 """
 
 import json
+import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import pyarrow as pa
 import pytest
 import rerun.chunk as rc
+import zenoh
 
+from service.bus.session import close_session, undeclare
 from service.config.cell import load_cell
-from service.monitor.feed import DEFAULT_CELL, FeedResult, run
-from service.monitor.monitor import SCENE_HZ
+from service.errors import PhriError
+from service.monitor.feed import DEFAULT_CELL, FeedResult, rss_kib, run
+from service.monitor.monitor import SCENE_HZ, Inbox
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -91,3 +98,62 @@ def test_rss_growth_below_5_percent_over_10_minutes_of_robot_time() -> None:
     # never above the warm value by more than the bound either (not only at the end)
     warm_rss = next(r for t, r in res.samples if t >= 60.0)
     assert max(r for t, r in res.samples if t >= 60.0) <= 1.05 * warm_rss, _report(res, 60.0)
+
+
+def test_inbox_keeps_the_newest_copies_and_counts_the_dropped() -> None:
+    inbox = Inbox(3)
+    for i in range(5):
+        inbox.put(SimpleNamespace(key_expr=f"cell/r/fri/state/{i}",
+                                  payload=SimpleNamespace(to_bytes=lambda i=i: bytes([i]))))
+    assert len(inbox) == 3 and inbox.dropped == 2
+    expected = [(f"cell/r/fri/state/{i}", bytes([i])) for i in (2, 3, 4)]
+    assert [inbox.get() for _ in range(4)] == [*expected, None]
+    with pytest.raises(PhriError, match="capacity must be > 0"):
+        Inbox(0)
+
+
+def _peer(**endpoints: str) -> zenoh.Session:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    for k, v in endpoints.items():
+        conf.insert_json5(f"{k}/endpoints", json.dumps([v]))
+    return zenoh.open(conf)
+
+
+def test_inbox_does_not_pin_receive_buffers_of_a_lagging_monitor() -> None:
+    # a monitor starved of CPU for 2 s: 2000 state-sized messages wait in its inbox. Held as
+    # Zenoh samples they pinned their receive buffers (~30 KiB each: +60 MiB); copies cost 1.2 MB
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    sub_session = _peer(listen=f"tcp/127.0.0.1:{port}")
+    pub_session = _peer(connect=f"tcp/127.0.0.1:{port}")
+    try:
+        inbox = Inbox(8192)
+        sub = sub_session.declare_subscriber("memtest/r/fri/state", inbox.put)
+        pub = pub_session.declare_publisher("memtest/r/fri/state")
+        for _ in range(200):  # routes up and warm
+            pub.put(bytes(600))
+            time.sleep(0.001)
+        time.sleep(0.2)
+        while inbox.get() is not None:
+            pass
+        before = rss_kib()
+        sent = [bytes([i % 251]) * 600 for i in range(2000)]
+        for payload in sent:
+            pub.put(payload)
+            time.sleep(0.001)
+        end = time.monotonic() + 5.0
+        while len(inbox) < len(sent) and time.monotonic() < end:
+            time.sleep(0.01)
+        grown_mib = (rss_kib() - before) / 1024
+        got = [inbox.get() for _ in range(len(sent))]
+        assert [m[1] for m in got if m is not None] == sent
+        assert inbox.dropped == 0
+        print(f"RSS grew {grown_mib:.1f} MiB holding {len(sent)} messages")
+        assert grown_mib < 8.0, f"RSS grew {grown_mib:.1f} MiB holding {len(sent)} messages"
+        undeclare(sub, pub)
+    finally:
+        close_session(pub_session)
+        close_session(sub_session)
