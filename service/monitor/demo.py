@@ -41,6 +41,7 @@ from service.bus.session import close_session, open_session
 from service.config.cell import Mode, load_cell, load_robot_setup
 from service.errors import PhriError
 from service.nodes.process import StopFlag
+from service.scenario.report_json import json_default
 
 log = logging.getLogger(__name__)
 
@@ -307,7 +308,7 @@ def _evaluate(out: Path, work: Path, setup: Any, mode: Mode, rrd: Path, *, wall:
     }
     out.mkdir(parents=True, exist_ok=True)
     report_path = out / "report.json"
-    report_path.write_text(json.dumps(report, indent=2, default=_json_default))
+    report_path.write_text(json.dumps(report, indent=2, default=json_default))
     series_path = out / "series.npz"
     rec.save(series_path)
     pngs: list[Path] = []
@@ -353,10 +354,3 @@ def _diag_velocity(rrd: Path, robot: str, robot_time: np.ndarray, n: int) -> np.
         out[:, j] = np.interp(robot_time, t, v[:, j])
     return out
 
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.floating | np.integer):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

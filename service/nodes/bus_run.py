@@ -27,6 +27,7 @@ from service.config.scenario import load_scenario
 from service.errors import PhriError
 from service.scenario.evaluation import TruthEvaluator, summarize
 from service.scenario.recording import Recording
+from service.scenario.report_json import json_default
 
 _COPY = ("t", "truth/q", "truth/dq", "truth/ddq", "truth/tau_motor", "truth/tau_ext", "measured/q",
          "estimated/tau_ext", "command/tau", "session_state", "quality", "latency_us")
@@ -158,7 +159,7 @@ def run_scenario_on_bus(scenario: Path, mode: Mode, out_dir: Path, *, figures: b
         "events": drv_st["events"] + ctl_st["events"],
     }
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "report.json").write_text(json.dumps(report, indent=2, default=_json_default))
+    (out_dir / "report.json").write_text(json.dumps(report, indent=2, default=json_default))
     rec.save(out_dir / "series.npz")
     if figures:
         from service.scenario.figures import write_figures
@@ -166,10 +167,3 @@ def run_scenario_on_bus(scenario: Path, mode: Mode, out_dir: Path, *, figures: b
         write_figures(rec, robot, evaluator, out_dir, title=f"{cfg.name} ({mode})")
     return report
 
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.floating | np.integer):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

@@ -21,6 +21,7 @@ from service.control.build import build_controller
 from service.errors import PhriError
 from service.scenario.evaluation import TruthEvaluator, summarize
 from service.scenario.recording import Recording
+from service.scenario.report_json import json_default
 
 log = logging.getLogger(__name__)
 
@@ -136,7 +137,7 @@ def run_scenario(cfg: ScenarioConfig, robot_cfg: RobotConfig, out_dir: Path, *,
         "events": events,
     }
     report_path = out_dir / "report.json"
-    report_path.write_text(json.dumps(report, indent=2, allow_nan=False, default=_json_default))
+    report_path.write_text(json.dumps(report, indent=2, allow_nan=False, default=json_default))
     series_path = out_dir / "series.npz"
     rec.save(series_path)
     figs: list[Path] = []
@@ -146,13 +147,6 @@ def run_scenario(cfg: ScenarioConfig, robot_cfg: RobotConfig, out_dir: Path, *,
         figs = write_figures(rec, robot_cfg, evaluator, out_dir, title=cfg.name)
     return RunResult(report, report_path, series_path, figs)
 
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.floating | np.integer):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 def _record(rec: Recording, robot: MujocoFriRobot, ctrl: Any, evaluator: TruthEvaluator,
