@@ -115,7 +115,23 @@ def _distribution(quality: np.ndarray) -> dict[str, float]:
 
 
 def _run_fault(tmp_path: Path, fault: dict[str, Any], *, baseline: float = 1.0, fault_s: float = 1.5,
-               after: float = 4.0) -> dict[str, Any]:
+               after: float = 4.0, attempts: int = 3) -> dict[str, Any]:
+    """`_run_fault_once`, again (up to ``attempts`` runs) when the fault did not meet an active session.
+
+    The precondition of every fault test is a session that is commanding when the link degrades;
+    a clean link may end a session now and then (``active_before`` tells how often), and a fault
+    injected in such a gap tests nothing.
+    """
+    out: dict[str, Any] = {}
+    for k in range(attempts):
+        out = _run_fault_once(tmp_path / f"run{k}", fault, baseline=baseline, fault_s=fault_s, after=after)
+        if out["active_at_fault"]:
+            return out
+    raise AssertionError(f"the fault met no active session in {attempts} runs: {out}")
+
+
+def _run_fault_once(tmp_path: Path, fault: dict[str, Any], *, baseline: float, fault_s: float,
+                    after: float) -> dict[str, Any]:
     """Command the robot, inject ``fault`` for ``fault_s`` seconds, clear it; returns the analysis."""
     reason = _skip_reason()
     if reason is not None:
@@ -182,12 +198,13 @@ def _run_fault(tmp_path: Path, fault: dict[str, Any], *, baseline: float = 1.0, 
         "cpus": len(env_cpu),
     }
     print(f"\nnetem {fault}: " + json.dumps(out, indent=1))
-    # always: the fault met an active session, FRI's rule held, no limit crossed (a clean link on
-    # a loaded machine may end a session now and then: active_before tells how often)
-    assert out["active_at_fault"], out
+    # always: FRI's rule held, no limit crossed; the fault met an active session (else `_run_fault`
+    # runs it again)
     assert out["active_with_quality_below_good"] == 0, out
     assert out["q_margin_min_rad"] > 0.0 and (q >= Q_MIN).all() and (q <= Q_MAX).all(), out
     assert out["dq_over_hw_limit"] < 1.0, out
+    if not out["active_at_fault"]:
+        return out
     # clean again: a new session is commanded and stays so
     assert out["recommanded_ms"] is not None and out["active_last_s"] > 0.9, out
     out["_arrays"] = (wall, ses, saf, dq, t_fault, t_clear)
