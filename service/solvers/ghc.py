@@ -39,7 +39,7 @@ from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field
 
 from service.constraints.base import Constraint
 from service.model.snapshot import FloatArray, ModelSnapshot
@@ -50,6 +50,7 @@ from service.solvers.qp_common import (
     QPOptions,
     QPSolverBase,
     RegularizationConfig,
+    TaskWeightList,
     broadcast_values,
     task_weights,
 )
@@ -72,18 +73,11 @@ class GHCConfig(QPOptions):
     """
 
     kind: Literal["ghc"] = "ghc"
-    weights: list[float] | None = None
+    weights: TaskWeightList = None
     regularization: RegularizationConfig = Field(default_factory=RegularizationConfig)
     proximal: float = Field(default=0.0, ge=0.0)
     rank_threshold: float = Field(default=1e-3, gt=0.0)
     singularity: SingularityConfig = Field(default_factory=SingularityConfig)
-
-    @field_validator("weights")
-    @classmethod
-    def _positive(cls, value: list[float] | None) -> list[float] | None:
-        if value is not None and any(not (w > 0.0 and np.isfinite(w)) for w in value):
-            raise ValueError(f"every weight must be finite and > 0, got {value}")
-        return value
 
 
 class GHCSolver(QPSolverBase):

@@ -35,11 +35,11 @@ import math
 import time
 from abc import abstractmethod
 from collections.abc import Callable, Sequence
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 from proxsuite import proxqp
-from pydantic import Field, field_validator
+from pydantic import AfterValidator, Field, field_validator
 
 from service.config.base import StrictModel
 from service.constraints.base import Constraint
@@ -147,6 +147,16 @@ class QPOptions(StrictModel):
                 f"({lo[bad].tolist()} > {hi[bad].tolist()})"
             )
         return lo, hi
+
+
+def _positive_weights(value: list[float] | None) -> list[float] | None:
+    if value is not None and any(not (w > 0.0 and math.isfinite(w)) for w in value):
+        raise ValueError(f"every weight must be finite and > 0, got {value}")
+    return value
+
+
+TaskWeightList = Annotated[list[float] | None, AfterValidator(_positive_weights)]
+"""Config type of per-task weights: one finite, positive value per task, or none (the default)."""
 
 
 def task_weights(solver: str, weights: list[float] | None, k: int, default: FloatArray) -> FloatArray:

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field
 
 from service.constraints.base import Constraint
 from service.model.snapshot import FloatArray, ModelSnapshot
@@ -28,6 +28,7 @@ from service.solvers.qp_common import (
     QPOptions,
     QPSolverBase,
     RegularizationConfig,
+    TaskWeightList,
     broadcast_values,
     regularization_terms,
     task_weights,
@@ -48,17 +49,10 @@ class WeightedQPConfig(QPOptions):
     """
 
     kind: Literal["qp_weighted"] = "qp_weighted"
-    weights: list[float] | None = None
+    weights: TaskWeightList = None
     weight_ratio: float = Field(default=100.0, gt=0.0)
     regularization: RegularizationConfig = Field(default_factory=RegularizationConfig)
     singularity: SingularityConfig = Field(default_factory=SingularityConfig)
-
-    @field_validator("weights")
-    @classmethod
-    def _positive(cls, value: list[float] | None) -> list[float] | None:
-        if value is not None and any(not (w > 0.0 and np.isfinite(w)) for w in value):
-            raise ValueError(f"every weight must be finite and > 0, got {value}")
-        return value
 
 
 class WeightedQPSolver(QPSolverBase):

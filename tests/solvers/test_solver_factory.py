@@ -105,6 +105,8 @@ def test_options_reach_the_solver(model: RobotModel) -> None:
             },
             "damping_distance",
         ),
+        ({"kind": "qp_weighted", "weights": [1.0, -0.5]}, "every weight must be finite and > 0"),
+        ({"kind": "ghc", "weights": [1.0, float("nan")]}, "every weight must be finite and > 0"),
     ],
 )
 def test_bad_configs_are_rejected(data: dict[str, Any], match: str) -> None:
