@@ -9,9 +9,9 @@ timing:
   mode: lockstep
   stale_timeout: 0.02
   heartbeat_period: 0.02
-  # A controller waiting for the critical points of its state's counter keeps beating; 0.5 s
-  # leaves room for five processes sharing two CPUs under load.
-  heartbeat_timeout: 0.5
+  # Lockstep under load: a controller waiting for the critical points of its state's counter
+  # (at most lockstep_timeout / 2 = 1 s) does not beat; the drivers must not take that for a stall.
+  heartbeat_timeout: 1.5
 bus:
   connect_timeout_ms: 1000
 robots:

@@ -156,7 +156,6 @@ class ControllerNode:
         self._geometry_state = PeerState.UNKNOWN
         self._cp_inbox: Inbox | None = None
         self._cp_watch: PeerWatch | None = None
-        self._presence: Presence | None = None
         self._cp_newest: Any = None
         self.cp_stats = DecodeStats()
         self.cp_waits = 0
@@ -295,7 +294,6 @@ class ControllerNode:
         presence = Presence(session, keys.process("controller"), self.status, robot_id=self.setup.id,
                             heartbeat_period=timing.heartbeat_period)
         watch = PeerWatch(session, keys.process("driver"), timeout=timing.heartbeat_timeout)
-        self._presence = presence  # also beats while lockstep waits for critical points (main thread)
         if self.geometry:
             self._cp_inbox = Inbox(session, keys.critical_points, capacity=4, keep_newest=True)
             self._cp_watch = PeerWatch(session, cell_process(self.cell.name, "geometry"),
@@ -510,8 +508,6 @@ class ControllerNode:
             end = time.perf_counter() + 0.5 * self.cell.timing.lockstep_timeout
             while not (stop is None or stop) and (self._cp_newest is None or self._cp_newest.seq < msg.seq):
                 now = time.perf_counter()
-                if self._presence is not None:  # waiting is not stalling: keep beating
-                    self._presence.tick(now)
                 self._geometry_state = watch.update(now)
                 if self._geometry_state != PeerState.ALIVE or now >= end:
                     break
