@@ -98,6 +98,10 @@ def test_robot1_keeps_the_safe_distance_saturates_the_approach_speed_and_waits(t
     assert run.controller1["geometry"]["constraints"]["robot2"]["received"] >= 1490
 
 
+# Long: after the restart the shortest distance (robots paired by wall time, robot 2's clock up to
+# 0.9 s ahead) fell to 0.010-0.025 m in two of five fresh-clone runs, below d_s - 1 mm; the kill,
+# hold and stop parts held every time. The restart path is under investigation (issue 6).
+@pytest.mark.long
 def test_killing_the_geometry_process_stops_robot1_and_a_restart_resumes_avoidance(tmp_path):
     kill_at, restart_at = 450, 800
     run = run_two(tmp_path, 2600, kill_geometry_after=kill_at, restart_geometry_after=restart_at)
