@@ -61,13 +61,13 @@ from drivers.fri.wire import (
 from drivers.mujoco_fri import Drive, MujocoFriRobot
 from service.bus.heartbeat import PeerState, PeerWatch
 from service.bus.inbox import Inbox
-from service.bus.presence import Presence, status_json
+from service.bus.presence import Presence
 from service.bus.session import close_session, open_session, undeclare
 from service.config.cell import CellConfig, Mode, RobotSetup
 from service.errors import PhriError, SimulationDiverged
 from service.model.snapshot import FloatArray
 from service.nodes.process import StopFlag, pin_cpus, set_rt_priority, set_timer_slack, sleep_until
-from service.nodes.stats import TimingLog
+from service.nodes.stats import TimingLog, write_exit_files
 from service.scenario.recording import Recording
 
 log = logging.getLogger(__name__)
@@ -317,9 +317,7 @@ class DriverNode:
             code = 1
         finally:
             self.wall_end = time.perf_counter()
-            if self.summary_path is not None:
-                self.summary_path.parent.mkdir(parents=True, exist_ok=True)
-                self.summary_path.write_text(status_json(self.status()), encoding="utf-8")
+            write_exit_files(self.summary_path, self.status)
             if robot.session.commanding or robot.drive == Drive.IMPEDANCE:
                 self._brake_to_rest("driver shutdown")
             if rec is not None and self.record_path is not None:

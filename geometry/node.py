@@ -42,7 +42,7 @@ from drivers.fri.wire import DecodeError, DecodeStats, decode_monitoring
 from geometry.distance import CollisionScene, SceneConfig
 from geometry.messages import CriticalPointsEncoder
 from service.bus.keys import cell_process
-from service.bus.presence import Presence, status_json
+from service.bus.presence import Presence
 from service.bus.session import close_session, open_session, undeclare
 from service.config.base import load_yaml_model
 from service.config.cell import CellConfig, Mode, RobotSetup, load_robot_setup
@@ -51,7 +51,7 @@ from service.errors import ConfigError
 from service.model.robot_model import RobotModel
 from service.model.snapshot import ModelSnapshot
 from service.nodes.process import StopFlag, pin_cpus, set_rt_priority, set_timer_slack
-from service.nodes.stats import TimingLog
+from service.nodes.stats import TimingLog, write_exit_files
 
 log = logging.getLogger(__name__)
 
@@ -177,12 +177,7 @@ class GeometryNode:
             log.exception("geometry loop failed")
             code = 1
         finally:
-            if self.summary_path is not None:
-                self.summary_path.parent.mkdir(parents=True, exist_ok=True)
-                self.summary_path.write_text(status_json(self.status()), encoding="utf-8")
-            if self.compute_path is not None:
-                self.compute_path.parent.mkdir(parents=True, exist_ok=True)
-                np.save(self.compute_path, self.compute.all())
+            write_exit_files(self.summary_path, self.status, self.compute_path, self.compute)
             presence.tick()
             presence.close()
             undeclare(*subs, *(rs.publisher for rs in self.robots.values()))

@@ -67,7 +67,7 @@ from drivers.fri.wire import (
 from service.bus.heartbeat import PeerState, PeerWatch
 from service.bus.inbox import Inbox
 from service.bus.keys import cell_process
-from service.bus.presence import Presence, status_json
+from service.bus.presence import Presence
 from service.bus.session import close_session, open_session, undeclare
 from service.config.cell import CellConfig, Mode, RobotSetup
 from service.constraints.bus_source import BusCriticalPointSource
@@ -77,7 +77,7 @@ from service.control.controller import Controller
 from service.model.snapshot import FloatArray
 from service.nodes.diag import DiagEncoder, DiagFlags
 from service.nodes.process import StopFlag, pin_cpus, set_rt_priority, set_timer_slack
-from service.nodes.stats import TimingLog
+from service.nodes.stats import TimingLog, write_exit_files
 
 log = logging.getLogger(__name__)
 
@@ -331,12 +331,7 @@ class ControllerNode:
                 self._closing = True  # a callback still running answers nothing more
             if sub is not None:
                 undeclare(sub)
-            if self.summary_path is not None:
-                self.summary_path.parent.mkdir(parents=True, exist_ok=True)
-                self.summary_path.write_text(status_json(self.status()), encoding="utf-8")
-            if self.compute_path is not None:
-                self.compute_path.parent.mkdir(parents=True, exist_ok=True)
-                np.save(self.compute_path, self.compute.all())
+            write_exit_files(self.summary_path, self.status, self.compute_path, self.compute)
             presence.tick()
             watch.close()
             if self._cp_watch is not None:

@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 
+from service.bus.presence import status_json
 from service.model.snapshot import FloatArray
 
 
@@ -55,3 +60,25 @@ class TimingLog:
         p50, p99 = np.percentile(r, [50, 99])
         return {"p50": float(p50), "p99": float(p99), "max": float(r.max()), "max_all": self.max,
                 "count": self.count}
+
+
+def write_exit_files(
+    summary_path: Path | None,
+    status: Callable[[], dict[str, Any]],
+    compute_path: Path | None = None,
+    compute: TimingLog | None = None,
+) -> None:
+    """What a cell process leaves at its stop: its status as JSON and, if asked, every compute sample.
+
+    Args:
+        summary_path: JSON file for ``status()`` (none: not written).
+        status: The process's status (the same dict its status queryable answers).
+        compute_path: ``.npy`` file for the compute samples [µs] (none: not written).
+        compute: The samples (a `TimingLog` with ``keep_all``).
+    """
+    if summary_path is not None:
+        summary_path.parent.mkdir(parents=True, exist_ok=True)
+        summary_path.write_text(status_json(status()), encoding="utf-8")
+    if compute_path is not None and compute is not None:
+        compute_path.parent.mkdir(parents=True, exist_ok=True)
+        np.save(compute_path, compute.all())
