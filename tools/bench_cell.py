@@ -47,6 +47,7 @@ DEFAULT_SCENARIO = ROOT / "configs" / "scenarios" / "demo_posture_push.yaml"
 PAYLOAD = 450  # bytes, about a 7-joint monitoring message
 RT_PRIORITY = 10
 SPIN = 0.001
+LEAD = 0.00015  # timing.spin_lead of the ``split-lead`` placements [s]
 
 
 def free_port() -> int:
@@ -69,19 +70,27 @@ def pin(cpu: int | None, rt: int | None = None) -> None:
 def placement_cpus(name: str) -> tuple[int | None, int | None, float, int | None]:
     """(driver CPU, controller CPU, spin [s], SCHED_FIFO priority) of a placement.
 
-    ``<base>`` or ``<base>-rt`` (both processes under SCHED_FIFO priority `RT_PRIORITY`);
-    bases: ``none``, ``split``, ``same``, ``split-spin``, ``same-spin``.
+    ``<base>``, ``<base>-rt`` (both processes under SCHED_FIFO priority `RT_PRIORITY`) or
+    ``<base>-drt`` (only the driver; the floors' both ends);
+    bases: ``none``, ``split``, ``same``, ``split-spin``, ``same-spin``, ``split-lead`` (the
+    driver polls through its reply window, the controller from `LEAD` before each state is due:
+    ``timing.spin_lead``). The controller's lead of a placement is `placement_lead`.
     """
-    rt = RT_PRIORITY if name.endswith("-rt") else None
-    base = name.removesuffix("-rt")
+    rt = RT_PRIORITY if name.endswith(("-rt", "-drt")) else None
+    base = name.removesuffix("-rt").removesuffix("-drt")
     cpus = sorted(os.sched_getaffinity(0))
     a, b = cpus[0], cpus[1 % len(cpus)]
     table = {"none": (None, None, 0.0), "split": (a, b, 0.0), "same": (a, a, 0.0),
-             "split-spin": (a, b, SPIN), "same-spin": (a, a, SPIN)}
+             "split-spin": (a, b, SPIN), "same-spin": (a, a, SPIN), "split-lead": (a, b, SPIN)}
     if base not in table:
         raise SystemExit(f"unknown placement {name!r}: expected one of {sorted(table)}, optionally with -rt")
     drv, ctl, spin = table[base]
     return drv, ctl, spin, rt
+
+
+def placement_lead(name: str, lead: float = LEAD) -> float:
+    """``timing.spin_lead`` of a placement [s] (``lead`` for ``split-lead``, else 0)."""
+    return lead if name.removesuffix("-rt").removesuffix("-drt") == "split-lead" else 0.0
 
 
 def stats_us(x: np.ndarray) -> dict[str, float]:
@@ -333,7 +342,8 @@ def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, 
 
 
 def write_cell(tmp: Path, scenario: Path, solver: dict[str, Any], mode: str, drv_cpu: int | None,
-               ctl_cpu: int | None, spin: float, tag: str, rt: int | None = None) -> Path:
+               ctl_cpu: int | None, spin: float, tag: str, rt: int | None = None, lead: float = 0.0,
+               controller_rt: bool = True) -> Path:
     sc = yaml.safe_load(scenario.read_text(encoding="utf-8"))
     sc["robot"] = str((scenario.parent / sc["robot"]).resolve())
     sc["controller"]["solver"] = solver
@@ -357,8 +367,10 @@ def write_cell(tmp: Path, scenario: Path, solver: dict[str, Any], mode: str, drv
     if ctl_cpu is not None:
         ctl["cpu"] = [ctl_cpu]
     if rt is not None:
-        drv["rt_priority"] = ctl["rt_priority"] = rt
-    cell = {"name": "bench", "timing": {"mode": mode, "spin": spin},
+        drv["rt_priority"] = rt
+        if controller_rt:
+            ctl["rt_priority"] = rt
+    cell = {"name": "bench", "timing": {"mode": mode, "spin": spin, "spin_lead": lead},
             "robots": [{"name": "iiwa", "scenario": str(sc_path), "driver": drv, "controller": ctl}],
             "monitor": {"enabled": False}}
     path = tmp / f"cell_{tag}.yaml"
@@ -403,8 +415,9 @@ def run_cell(cell: Path, tmp: Path, tag: str, driver_args: list[str], timeout: f
     st["latency_all_us"] = stats_us(np.load(lat))
     if ctl_summary.is_file():
         c = json.loads(ctl_summary.read_text())
-        st["controller_summary"] = {k: c.get(k) for k in ("dispatch", "compute_us", "reply_us", "late",
-                                                           "backlog_skips", "skipped", "cycles")}
+        keys = ("dispatch", "compute_us", "reply_us", "late", "backlog_skips", "lead_polls", "skipped",
+                "cycles")
+        st["controller_summary"] = {k: c.get(k) for k in keys}
     return st
 
 
@@ -440,7 +453,9 @@ def main() -> int:
     ap.add_argument("--floors", default=",".join(FLOORS), help=f"comma-separated floors of {FLOORS}")
     ap.add_argument("--solvers", default="augmented,dcts", help="comma-separated solver kinds")
     ap.add_argument("--placements", default="none,split,same",
-                    help="comma-separated: none, split, same, split-spin")
+                    help="comma-separated: none, split, same, split-spin, same-spin, split-lead "
+                         "(each with an optional -rt or -drt)")
+    ap.add_argument("--lead", type=float, default=LEAD, help="timing.spin_lead of split-lead placements [s]")
     ap.add_argument("--lockstep-cycles", type=int, default=5000)
     ap.add_argument("--lockstep-placements", default="split,same", help="placements of the lockstep runs")
     ap.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
@@ -461,7 +476,8 @@ def main() -> int:
         results["floors"][placement] = floors
         for solver in solvers:
             tag = f"rt_{placement}_{solver}"
-            cell = write_cell(tmp, a.scenario, {"kind": solver}, "realtime", drv_cpu, ctl_cpu, spin, tag, rt)
+            cell = write_cell(tmp, a.scenario, {"kind": solver}, "realtime", drv_cpu, ctl_cpu, spin, tag, rt,
+                              placement_lead(placement, a.lead), controller_rt=not placement.endswith("-drt"))
             err = check_scenario(cell)
             if err:
                 results["realtime"][f"{placement}/{solver}"] = {"skipped": err[-300:]}

@@ -82,6 +82,12 @@ class TimingConfig(StrictModel):
             (yielding the CPU between polls) before they block. Spinning avoids the wake-up
             latency of a sleeping thread (large on virtual machines) but keeps a CPU busy: use
             it with the processes pinned to CPUs of their own. 0: always block.
+        spin_lead: Realtime controller: block until this long [s] before the next state is
+            due (predicted from the arrival phase of the last states), then poll until it
+            arrives (at most ``spin_lead`` + half a period, then block again). The CPU stays
+            awake where the state arrives, without the busy loop of ``spin`` (which a
+            SCHED_FIFO process must not run all the time: the kernel's real-time throttling
+            stalls it). Replaces ``spin`` on the controller's side; 0: off.
     """
 
     mode: Mode = "realtime"
@@ -92,6 +98,7 @@ class TimingConfig(StrictModel):
     heartbeat_timeout: float = Field(default=0.25, gt=0)
     late_reply: float = Field(default=0.5, gt=0, le=1)
     spin: float = Field(default=0.0, ge=0, le=0.01)
+    spin_lead: float = Field(default=0.0, ge=0, le=0.001)
 
     @model_validator(mode="after")
     def _heartbeat(self) -> TimingConfig:

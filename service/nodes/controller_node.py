@@ -144,6 +144,12 @@ class ControllerNode:
         self._rel_prev = self._rel_cur = math.inf
         self._rel_count = 0
         self._window = cell.timing.reply_window * self.dt
+        self._lead = cell.timing.spin_lead if self.mode == "realtime" else 0.0
+        self._phase_prev = self._phase_cur = math.inf
+        self._phase_count = 0
+        self._next_due: float | None = None
+        self.lead_polls = 0
+        """``timing.spin_lead``: cycles whose state was awaited by polling from just before it was due."""
         self._last_msg: MonitoringMessage | None = None
         self._compute_max = 0.0
         self._reply_max = 0.0
@@ -247,6 +253,7 @@ class ControllerNode:
             "late_fraction": self.late / self.cycles if self.cycles else 0.0,
             "skipped": self.skipped,
             "backlog_skips": self.backlog_skips,
+            "lead_polls": self.lead_polls,
             "duplicates": self.duplicates,
             "stale_events": self.stale_events,
             "reconnects": self.reconnects,
@@ -304,7 +311,7 @@ class ControllerNode:
         # wake-up per state); the lockstep geometry barrier waits for messages, which a callback
         # must not do, so that case answers from the main loop.
         # With ``timing.spin`` the main loop polls instead (a CPU of its own keeps it awake).
-        loop = (self.geometry and self.mode == "lockstep") or timing.spin > 0.0
+        loop = (self.geometry and self.mode == "lockstep") or timing.spin > 0.0 or self._lead > 0.0
         self.dispatch = "loop" if loop else "callback"
         inbox: Inbox | None = None
         sub: Any = None
@@ -416,13 +423,52 @@ class ControllerNode:
         spin = self.cell.timing.spin
         next_house = 0.0
         while not stop:
-            batch = inbox.recv_batch(time.perf_counter() + _HOUSEKEEPING, spin=spin)
+            house = time.perf_counter() + _HOUSEKEEPING
+            batch = self._recv_led(inbox, house) if self._lead > 0.0 else inbox.recv_batch(house, spin=spin)
             t_arr = time.perf_counter()
             if t_arr >= next_house or not batch:
                 next_house = t_arr + _HOUSEKEEPING
                 self._housekeeping(t_arr, presence, watch)
             if batch:
                 self._answer(batch, t_arr, stop)
+                if self._lead > 0.0 and self.last_seq is not None:
+                    self._track_phase(t_arr, self.last_seq)
+
+    def _recv_led(self, inbox: Inbox, house: float) -> list[Any]:
+        """``timing.spin_lead``: block until just before the next state is due, then poll for it.
+
+        Returns an empty list when ``house`` (the housekeeping deadline) passes first.
+        """
+        due = self._next_due
+        if due is None:
+            return inbox.recv_batch(house)
+        wake = due - self._lead
+        if time.perf_counter() < wake:
+            batch = inbox.recv_batch(min(wake, house))
+            if batch or time.perf_counter() < wake:
+                return batch
+        budget = due + 0.5 * self.dt - time.perf_counter()
+        if budget <= 0.0:  # the prediction is off (a re-synchronised driver): block
+            return inbox.recv_batch(house)
+        self.lead_polls += 1
+        return inbox.recv_batch(max(house, time.perf_counter() + budget), spin=budget)
+
+    def _track_phase(self, t_arr: float, seq: int) -> None:
+        """Predict when the state after ``seq`` arrives: the earliest arrival phase of ~0.5-1 s.
+
+        The driver publishes state ``seq`` at ``seq·dt`` plus a constant offset of its clock, so
+        ``t_arr - seq·dt`` is that offset plus the hop's latency; its minimum over the last
+        500-1000 cycles is the hop without delays. A counter that went back (a new session)
+        starts the estimate afresh.
+        """
+        rel = t_arr - seq * self.dt
+        if self._phase_count >= 500 or (self._next_due is not None and rel > self._phase_cur + 1.0):
+            reset = rel > min(self._phase_prev, self._phase_cur) + 1.0
+            self._phase_prev = math.inf if reset else self._phase_cur
+            self._phase_cur, self._phase_count = rel, 0
+        self._phase_count += 1
+        self._phase_cur = min(self._phase_cur, rel)
+        self._next_due = (seq + 1) * self.dt + min(self._phase_prev, self._phase_cur)
 
     def _answer(self, batch: list[Any], t_arr: float, stop: StopFlag | None = None) -> None:
         """Answer the newest valid state of ``batch`` (received at ``t_arr``) with a command."""
