@@ -71,6 +71,23 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0 if r["ok"] else 1
 
 
+def _cmd_certs(args: argparse.Namespace) -> int:
+    from service.bus.security import CA_CERT, write_certs
+    from service.config.cell import load_cell
+
+    cell = load_cell(args.cell)
+    folder = cell.security.certs
+    written = write_certs(folder, cell.listen_hosts(), cell=cell.name, force=args.force)
+    if written:
+        print(f"wrote {folder}: {CA_CERT} and key/certificate of {', '.join(written)} (keys mode 0600)")
+    else:
+        print(f"{folder} has every certificate of the cell (use --force to replace the CA and all of them)")
+    if cell.security.transport != "tls":
+        print(f"note: cell {cell.name!r} has security.transport {cell.security.transport!r}: "
+              "the certificates are used with 'tls'")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``phri``."""
     p = argparse.ArgumentParser(prog="phri", description="pHRI cell controller")
@@ -115,6 +132,11 @@ def build_parser() -> argparse.ArgumentParser:
     from service.launcher import add_cell_commands
 
     add_cell_commands(sub)
+    certs = sub.add_parser("certs", help="create the cell's CA and a key/certificate per identity "
+                                         "(mutual TLS, security.transport: tls; needs openssl)")
+    certs.add_argument("cell", type=Path)
+    certs.add_argument("--force", action="store_true", help="replace the CA and every certificate")
+    certs.set_defaults(func=_cmd_certs)
     return p
 
 

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, Literal
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from service.bus.keys import NAME, RobotKeys
-from service.bus.session import BusConfig, check_endpoints
+from service.bus.session import BusConfig, check_endpoints, check_transport
 from service.config.base import StrictModel, load_yaml_model, resolve_file
 from service.errors import ConfigError
 
@@ -195,19 +195,35 @@ class SecurityConfig(StrictModel):
     """Bus security of the cell (`service.bus.security`): authentication and access control.
 
     Attributes:
-        mode: ``on``: every process authenticates with its identity from ``credentials`` and
-            enforces the cell's access-control rules (a missing file is an error); ``off``: no
-            security (development only); ``auto``: on when the credentials file exists.
-            ``phri up`` runs ``on`` (creating the file when absent) unless given ``--insecure``;
-            the processes take ``--secure`` / ``--insecure`` to override this setting.
+        mode: ``on``: every process authenticates with its identity and enforces the cell's
+            access-control rules (a missing credentials or certificate file is an error);
+            ``off``: no security (development only; a ``tls`` cell cannot run so); ``auto``: on
+            when the credentials file exists (with ``usrpwd: false``: the CA certificate).
+            ``phri up`` runs ``on`` (creating the credentials file when absent) unless given
+            ``--insecure``; the processes take ``--secure`` / ``--insecure`` to override this setting.
         credentials: The credentials file (``user:password`` lines, relative to the cell file);
             create it with ``phri credentials <cell.yaml>``.
+        transport: ``tcp``: plain TCP endpoints, identities by user/password. ``tls``: mutual
+            TLS; every endpoint is ``tls/<host>:<port>``, every process presents its identity's
+            certificate and accepts only peers with a certificate of the cell's CA, and access
+            control also checks the certificate's common name.
+        certs: The certificates folder (CA and one key/certificate per identity, relative to the
+            cell file); create it with ``phri certs <cell.yaml>``.
+        usrpwd: Under ``tls``, user/password authentication stays on top of the certificates
+            (defence in depth: a process needs its key and its password); ``false``: certificates
+            only. Must stay on under ``tcp``.
+        verify_name: Under ``tls``, the connecting side checks that the listener's certificate
+            names the endpoint's host (the certificates name their process's listen hosts).
     """
 
     mode: Literal["auto", "on", "off"] = "auto"
     credentials: Path = Field(default=Path("runs/credentials"), validate_default=True)
+    transport: Literal["tcp", "tls"] = "tcp"
+    certs: Path = Field(default=Path("runs/certs"), validate_default=True)
+    usrpwd: bool = True
+    verify_name: bool = True
 
-    @field_validator("credentials", mode="before")
+    @field_validator("credentials", "certs", mode="before")
     @classmethod
     def _relative(cls, value: Any, info: ValidationInfo) -> Any:
         if isinstance(value, str | Path):
@@ -215,6 +231,24 @@ class SecurityConfig(StrictModel):
             base = (info.context or {}).get("base_dir")
             return Path(base) / path if not path.is_absolute() and base is not None else path
         return value
+
+    @model_validator(mode="after")
+    def _usrpwd(self) -> SecurityConfig:
+        if not self.usrpwd and self.transport != "tls":
+            raise ValueError("usrpwd: false needs transport 'tls' (else the processes have no identity)")
+        return self
+
+    @property
+    def tls(self) -> bool:
+        """The transport is mutual TLS."""
+        return self.transport == "tls"
+
+    @property
+    def key_file(self) -> Path:
+        """The file whose presence turns ``auto`` on (credentials; the CA certificate without usrpwd)."""
+        from service.bus.security import CA_CERT
+
+        return self.credentials if self.usrpwd else self.certs / CA_CERT
 
 
 class CellConfig(StrictModel):
@@ -271,6 +305,9 @@ class CellConfig(StrictModel):
         for r in self.robots:
             if not r.driver.listen and r.controller.connect is None:
                 raise ValueError(f"robots.{r.name}.driver.listen: needed (the controller connects to it)")
+        for who, proc in self.processes():
+            check_transport(proc.listen, tls=self.security.tls, where=f"{who}.listen")
+            check_transport(proc.connect or [], tls=self.security.tls, where=f"{who}.connect")
         return self
 
     def processes(self) -> list[tuple[str, ProcessConfig]]:
@@ -316,7 +353,7 @@ class CellConfig(StrictModel):
     def secure(self) -> bool:
         """The processes authenticate and enforce access control (see `SecurityConfig.mode`)."""
         sec = self.security
-        return sec.mode == "on" or (sec.mode == "auto" and sec.credentials.is_file())
+        return sec.mode == "on" or (sec.mode == "auto" and sec.key_file.is_file())
 
     def with_security(self, mode: Literal["auto", "on", "off"]) -> CellConfig:
         """A copy of the cell with ``security.mode`` set (e.g. from ``--secure`` / ``--insecure``)."""
@@ -325,18 +362,46 @@ class CellConfig(StrictModel):
     def secure_bus(self, bus: BusConfig, identity: str) -> BusConfig:
         """``bus`` with the authentication of ``identity`` and the cell's access-control rules.
 
-        Unchanged when the cell is not `secure`.
+        Unchanged when the cell is not `secure`. Under ``transport: tls``: the identity's mutual
+        TLS (certificate and key from ``security.certs``), and user/password on top when
+        ``security.usrpwd``.
 
         Raises:
-            ConfigError: The credentials file is missing or has no entry for ``identity``.
+            ConfigError: The credentials file is missing or has no entry for ``identity``; a
+                certificate or key is missing (naming the file); a ``tls`` cell that is not secure.
         """
+        sec = self.security
         if not self.secure:
+            if sec.tls:
+                raise ConfigError(
+                    f"cell {self.name!r}: security.transport is 'tls' but security is off (mode "
+                    f"{sec.mode!r}{', ' + str(sec.key_file) + ' missing' if sec.mode == 'auto' else ''}): "
+                    "create the files (phri credentials / phri certs <cell.yaml>) and run secure"
+                )
             return bus
-        from service.bus.security import acl_rules, auth_for
+        from service.bus.security import acl_rules, auth_for, tls_for
 
-        auth, users = auth_for(self.security.credentials, identity)
+        users = self.identities()
+        auth = None
+        if sec.usrpwd:
+            auth, known = auth_for(sec.credentials, identity)
+            users = sorted(set(users) | set(known))
+        tls = tls_for(sec.certs, identity, verify_name=sec.verify_name) if sec.tls else None
         rules = acl_rules(self.name, [r.name for r in self.robots])
-        return bus.model_copy(update={"auth": auth, "acl": rules, "known_users": users})
+        return bus.model_copy(update={"auth": auth, "tls": tls, "acl": rules, "known_users": users})
+
+    def listen_hosts(self) -> dict[str, list[str]]:
+        """Identity -> the hosts its process listens on (what its certificate names)."""
+        from service.bus.security import endpoint_host
+
+        out: dict[str, list[str]] = {i: [] for i in self.identities()}
+        who = {f"robots.{r.name}.{role}": f"{r.name}.{role}" for r in self.robots
+               for role in ("driver", "controller")}
+        who |= {"geometry.process": "geometry", "monitor.process": "monitor"}
+        for name, proc in self.processes():
+            hosts = out[who[name]]
+            hosts += [h for h in map(endpoint_host, proc.listen) if h not in hosts]
+        return out
 
     def identities(self) -> list[str]:
         """Every bus identity of the cell (the users of its credentials file)."""
