@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import asdict
 from pathlib import Path
@@ -18,8 +19,10 @@ from service.scenario.thesis.model_error import (
     CASES,
     THESIS,
     Violations,
+    excess_after_start,
     load_rows,
     markdown,
+    rows_from_runs,
     split_label,
     violations,
     worst_by_case,
@@ -62,36 +65,73 @@ def test_split_label_rejects_unknown_cases() -> None:
 
 def test_one_case_matches_the_series(tmp_path: Path) -> None:
     """ch3 circle with the unknown 2 kg payload (2 s): the table's joint excess equals the excess
-    computed here from the recorded true joint positions and velocities."""
+    computed here from the recorded true joint positions and velocities; the table rebuilt from the
+    run folder (`rows_from_runs`) is the same row."""
     path = ROOT / "configs" / "scenarios" / "ch3_circle_sjs.yaml"
     overrides = {"duration": 2.0, "sim.payload": {"body": "flange", "mass": 2.0, "com": [0.0, 0.0, 0.05],
                                                   "inertia": [0.003, 0.003, 0.002]}}
-    run = run_case(path, tmp_path / "run", label="ch3_circle.payload_2kg", overrides=overrides)
-    v = violations("ch3_circle.payload_2kg", run.cfg, run.report)
+    label = "ch3_circle.payload_2kg"
+    run = run_case(path, tmp_path / "runs" / label, label=label, overrides=overrides)
     q, dq = run.rec["truth/q"], run.rec["truth/dq"]
+    v = violations(label, run.cfg, run.report, q=q, hardware=run.robot.limits)
     lim = next(c for c in run.cfg.controller.constraints if c.kind == "joint_limits")
     lo, hi = np.array(lim.position_min), np.array(lim.position_max)
     hw = run.robot.limits
     hlo, hhi = np.array(hw.position_min), np.array(hw.position_max)
-    pos = max(float((np.maximum(q - hi, lo - q).clip(0) / (hi - lo)).max()),
-              float((np.maximum(q - hhi, hlo - q).clip(0) / (hhi - hlo)).max()))
+
+    def beyond_start(a: np.ndarray, b: np.ndarray) -> float:
+        worst = 0.0
+        for j in range(q.shape[1]):
+            e = [max(0.0, q[k, j] - b[j], a[j] - q[k, j]) / (b[j] - a[j]) for k in range(q.shape[0])]
+            worst = max(worst, max(x - e[0] for x in e))
+        return worst
+
+    pos = max(beyond_start(lo, hi), beyond_start(hlo, hhi))
     vmax = np.array(lim.velocity_max)
-    vel_rel = max(float(((np.abs(dq) - vmax).clip(0) / vmax).max()),
-                  float(((np.abs(dq) - np.array(hw.velocity_max)).clip(0) / np.array(hw.velocity_max)).max()))
-    print(f"\nch3_circle payload 2 kg, 2 s: joint pos {v.joint_position_pct:.4f} %, "
-          f"joint vel {v.joint_velocity_pct:.4f} %")
+    vel_rel = float(((np.abs(dq) - vmax).clip(0) / vmax).max())
+    hvmax = np.array(hw.velocity_max)
+    hw_rel = float(((np.abs(dq) - hvmax).clip(0) / hvmax).max())
+    print(f"\nch3_circle payload 2 kg, 2 s: joint pos {v.joint_position_pct:.4f} % (start "
+          f"{v.start_position_pct:.4f} %), joint vel {v.joint_velocity_pct:.4f} %, "
+          f"hardware vel {v.hardware_velocity_pct:.4f} %")
     assert v.joint_position_pct == pytest.approx(100.0 * pos, abs=1e-9)
     assert v.joint_velocity_pct == pytest.approx(100.0 * vel_rel, abs=1e-9)
+    assert v.hardware_velocity_pct == pytest.approx(100.0 * hw_rel, abs=1e-9)
     assert math.isnan(v.wall_mm) and math.isnan(v.rotation_deg)
     assert v.ok and v.case == "payload_2kg" and v.scenario == "ch3_circle"
+    # the same row from the run folder through a one-run study
+    study = tmp_path / "study.yaml"
+    study.write_text(f"name: t\nruns:\n  - label: {label}\n    scenario: {path}\n"
+                     f"    overrides: {json.dumps(overrides)}\n")
+    again = rows_from_runs(study, tmp_path / "runs")
+    assert len(again) == 1
+    _same(again[0], v)
     # the table round-trips through its JSON
     files = write_table("model_error_test", [v], tmp_path / "table")
     assert [f.suffix for f in files] == [".json", ".md", ".png"]
-    back = load_rows(files[0])[0]
-    for key, value in asdict(v).items():
-        other = getattr(back, key)
-        assert (math.isnan(value) and math.isnan(other)) if isinstance(value, float) and math.isnan(value) \
-            else other == value, key
+    _same(load_rows(files[0])[0], v)
+
+
+def _same(a: Violations, b: Violations) -> None:
+    for key, value in asdict(b).items():
+        other = getattr(a, key)
+        if isinstance(value, float) and math.isnan(value):
+            assert math.isnan(other), key
+        else:
+            assert other == value, key
+
+
+def test_excess_counts_only_growth_beyond_the_start() -> None:
+    """A joint that starts 2 deg beyond its limit and is pushed back counts 0; one that goes 1 deg
+    further counts that degree; the start's excess is returned beside it."""
+    lo, hi = np.radians([-100.0, -100.0]), np.radians([100.0, 100.0])
+    back = np.radians([[102.0, 0.0], [101.0, 10.0], [99.0, 20.0]])
+    assert excess_after_start(back, lo, hi) == pytest.approx((0.0, 2.0 / 200.0))
+    further = np.radians([[102.0, 0.0], [103.0, 0.0], [101.0, -100.5]])
+    worst, start = excess_after_start(further, lo, hi)
+    assert worst == pytest.approx(1.0 / 200.0) and start == pytest.approx(2.0 / 200.0)
+    with pytest.raises(PhriError, match="expected q"):
+        excess_after_start(back[:, :1], lo, hi)
 
 
 def _row(scenario: str, case: str, **kw: float) -> Violations:

@@ -10,8 +10,14 @@ noise, and all of these together. Run labels are ``<scenario>.<case>``.
 the worst excess of
 
 - joint positions beyond the configured joint limits and the hardware limits, as a fraction of the
-  joint's range [%];
-- joint velocities beyond their limits, as a fraction of the limit [%];
+  joint's range [%], counted beyond the excess the run *starts* with (ch. 6 octagon: the thesis's
+  q_ini lies 2.5° beyond the Table 6.1 limits of joints 2 and 6; the limits can only push such a
+  joint back, so only a growth of its excess is a violation);
+- joint velocities beyond the velocity limits the controller is given (the scenario's joint
+  limits; the hardware limits where a scenario has none), as a fraction of the limit [%]. The
+  excess over the LBR iiwa 14's hardware velocities (85/85/100/75/130/135/135 °/s) is reported
+  beside it (`Violations.hardware_velocity_pct`) and not counted: the thesis's Tables 4.1 and 6.1
+  allow up to 130 °/s on joint 4 and 180 °/s on joints 6-7, above the iiwa 14's;
 - Cartesian walls: crossing [mm], and as a fraction of the arm's reach `REACH` [%];
 - rotational limits (cone, plane): excess [deg];
 - Cartesian and rotational velocities beyond their limits, as a fraction of the limit [%];
@@ -35,6 +41,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from service.config.robot import JointLimits
 from service.config.scenario import ScenarioConfig
 from service.constraints.cartesian_wall import CartesianWallConfig
 from service.constraints.joint_limits import JointLimitsConfig
@@ -70,7 +77,8 @@ class Violations:
         case: Model-error case (the label's part after the dot).
         joint_position_pct: Joint position excess [% of the joint's range] (configured and hardware
             limits).
-        joint_velocity_pct: Joint velocity excess [% of the limit].
+        joint_velocity_pct: Joint velocity excess over the limits the controller is given (the
+            scenario's joint limits, the hardware limits where it has none) [% of the limit].
         wall_mm: Largest Cartesian wall crossing [mm] (NaN: the scenario has no wall).
         wall_pct: The same as a percentage of `REACH` (NaN: no wall).
         rotation_deg: Largest rotational-limit excess [deg] (NaN: no rotational limit).
@@ -79,6 +87,10 @@ class Violations:
         stops: Constraint-conflict stops of the solver.
         solver_failures: Cycles the solver failed.
         ok: The run completed (the session stayed active).
+        hardware_velocity_pct: Joint velocity excess over the robot's hardware velocity limits
+            [% of the limit] (informative: not part of `meets`).
+        start_position_pct: Joint position excess the run starts with [% of the range] (not
+            counted in `joint_position_pct`; NaN: the series was not available).
     """
 
     scenario: str
@@ -92,6 +104,8 @@ class Violations:
     stops: int
     solver_failures: int
     ok: bool
+    hardware_velocity_pct: float = math.nan
+    start_position_pct: float = math.nan
 
     @property
     def position_pct(self) -> float:
@@ -130,40 +144,84 @@ def split_label(label: str) -> tuple[str, str]:
     return scenario, case
 
 
-def violations(label: str, cfg: ScenarioConfig, report: dict[str, Any]) -> Violations:
+def excess_after_start(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
+    """Joint position excess beyond the start's, and the start's, as fractions of the range.
+
+    Args:
+        q: Joint positions [rad], shape (T, n) (row 0: the start).
+        lo: Lower limits [rad], shape (n,).
+        hi: Upper limits [rad], shape (n,).
+
+    Returns:
+        ``(max over t, j of max(0, e_j(t) - e_j(0)), max_j e_j(0))`` with
+        ``e_j = max(0, q_j - hi_j, lo_j - q_j) / (hi_j - lo_j)``.
+
+    Raises:
+        PhriError: Shapes do not match.
+    """
+    q = np.asarray(q, dtype=float)
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    if q.ndim != 2 or q.shape[0] == 0 or lo.shape != (q.shape[1],) or hi.shape != lo.shape:
+        raise PhriError(f"excess_after_start: expected q (T>0, n) and limits (n,), got q {q.shape}, "
+                        f"lo {lo.shape}, hi {hi.shape}")
+    e = np.maximum(np.maximum(q - hi, lo - q), 0.0) / (hi - lo)
+    return float(np.maximum(e - e[0], 0.0).max()), float(e[0].max())
+
+
+def violations(label: str, cfg: ScenarioConfig, report: dict[str, Any], *,
+               q: np.ndarray | None = None, hardware: JointLimits | None = None) -> Violations:
     """The worst violations of one run from its report's ``limits`` section.
 
     Args:
         label: Run label ``<scenario>.<case>``.
         cfg: The scenario as run (its constraints say which limit each section is).
         report: The run's report (``report.json``).
+        q: The run's true joint positions [rad], shape (T, n) (``truth/q`` of its series): the
+            joint position excess is then counted beyond the start's (`excess_after_start`);
+            None: the report's maxima as they are.
+        hardware: The robot's hardware limits (needed with ``q``).
+
+    Raises:
+        PhriError: ``q`` without ``hardware``.
     """
     scenario, case = split_label(label)
     limits = report["limits"]
     hw = limits["hardware"]
     joint_pos = [hw["position_max_violation_rel"]]
-    joint_vel = [hw["velocity_max_violation_rel"]]
+    hw_vel = float(hw["velocity_max_violation_rel"])
+    joint_vel: list[float] = []
     walls: list[float] = []
     rots: list[float] = []
     cart_vel: list[float] = []
+    ranges: list[tuple[np.ndarray, np.ndarray]] = []
+    if q is not None:
+        if hardware is None:
+            raise PhriError("violations: the hardware limits are needed with the joint series q")
+        ranges.append((np.array(hardware.position_min), np.array(hardware.position_max)))
     for c in cfg.controller.constraints:
         m = limits[c.name]
         if isinstance(c, JointLimitsConfig):
             joint_pos.append(m["position_max_violation_rel"])
             joint_vel.append(m["velocity_max_violation_rel"])
+            ranges.append((np.array(c.position_min), np.array(c.position_max)))
         elif isinstance(c, CartesianWallConfig):
             walls.append(m["position_max_violation"])
             cart_vel.append(m["velocity_max_violation_rel"])
         elif isinstance(c, RotationalConeConfig | RotationalPlaneConfig):
             rots.append(m["position_max_violation"])
             cart_vel.append(m["velocity_max_violation_rel"])
+    start = math.nan
+    if q is not None:
+        pairs = [excess_after_start(q, lo, hi) for lo, hi in ranges]
+        joint_pos = [p[0] for p in pairs]
+        start = 100.0 * max(p[1] for p in pairs)
     wall = max(walls) if walls else math.nan
     events = report.get("events", [])
     return Violations(
         scenario=scenario,
         case=case,
         joint_position_pct=100.0 * max(joint_pos),
-        joint_velocity_pct=100.0 * max(joint_vel),
+        joint_velocity_pct=100.0 * (max(joint_vel) if joint_vel else hw_vel),
         wall_mm=1e3 * wall,
         wall_pct=100.0 * wall / REACH,
         rotation_deg=math.degrees(max(rots)) if rots else math.nan,
@@ -171,6 +229,8 @@ def violations(label: str, cfg: ScenarioConfig, report: dict[str, Any]) -> Viola
         stops=sum(1 for e in events if "stop:" in str(e.get("detail", ""))),
         solver_failures=int(report["controller"]["solver_failures"]),
         ok=bool(report["ok"]),
+        hardware_velocity_pct=100.0 * hw_vel,
+        start_position_pct=start,
     )
 
 
@@ -184,8 +244,35 @@ def study_violations(study: StudyResult) -> list[Violations]:
         overrides = dict(run.overrides)
         if run.seeds is not None:
             overrides["seed"] = entry.seed
-        cfg, _robot = load_scenario(run.scenario, overrides)
-        out.append(violations(entry.label, cfg, entry.report))
+        cfg, robot = load_scenario(run.scenario, overrides)
+        q = entry.recording()["truth/q"]
+        out.append(violations(entry.label, cfg, entry.report, q=q, hardware=robot.limits))
+    return out
+
+
+def rows_from_runs(study_path: Path, runs_dir: Path) -> list[Violations]:
+    """`violations` of every finished run of a study from its run folders (no rerun).
+
+    Reads ``runs_dir/<label>/report.json`` and ``series.npz``; runs without a report are left
+    out (a study that did not finish).
+    """
+    from service.config.base import load_yaml_model
+    from service.config.scenario import load_scenario
+    from service.scenario.study import StudyConfig
+
+    cfg = load_yaml_model(Path(study_path), StudyConfig)
+    out = []
+    for run in cfg.runs:
+        if run.seeds is not None:
+            raise PhriError(f"{study_path}: run {run.label!r} has seeds; model-error runs have none")
+        sub = Path(runs_dir) / run.label
+        if not (sub / "report.json").exists():
+            continue
+        scen, robot = load_scenario(run.scenario, dict(run.overrides))
+        report = json.loads((sub / "report.json").read_text())
+        with np.load(sub / "series.npz", allow_pickle=False) as data:
+            q = np.array(data["truth/q"])
+        out.append(violations(run.label, scen, report, q=q, hardware=robot.limits))
     return out
 
 
@@ -232,14 +319,16 @@ def markdown(name: str, rows: Sequence[Violations]) -> str:
     """The markdown tables: every run, then the worst per case beside the thesis's figures."""
     md = [f"# {name}: worst limit violations with model error (ground truth)\n",
           "| scenario | case | joint pos [% range] | joint vel [%] | wall [mm] | wall [% reach] "
-          "| rotation [deg] | Cart./rot. vel [%] | stops | ok | thesis met (pos/ori/vel) |",
-          "|---|---|---|---|---|---|---|---|---|---|---|"]
+          "| rotation [deg] | Cart./rot. vel [%] | stops | ok | thesis met (pos/ori/vel) "
+          "| start beyond limit [% range] | hardware vel [%] |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         m = r.meets()
         met = "/".join("yes" if m[k] else "NO" for k in ("position", "orientation", "velocity"))
         md.append(f"| {r.scenario} | {r.case} | {_f(r.joint_position_pct)} | {_f(r.joint_velocity_pct)} "
                   f"| {_f(r.wall_mm)} | {_f(r.wall_pct)} | {_f(r.rotation_deg)} "
-                  f"| {_f(r.cartesian_velocity_pct)} | {r.stops} | {'yes' if r.ok else 'NO'} | {met} |")
+                  f"| {_f(r.cartesian_velocity_pct)} | {r.stops} | {'yes' if r.ok else 'NO'} | {met} "
+                  f"| {_f(r.start_position_pct)} | {_f(r.hardware_velocity_pct)} |")
     md += ["", "Worst over the scenarios per case, beside the thesis's real-robot figures "
            f"(position <= {THESIS['position_pct']:g} %, orientation <= {THESIS['orientation_deg']:g} deg, "
            f"velocity <= {THESIS['velocity_pct']:g} %):", "",
@@ -325,22 +414,29 @@ def load_rows(path: Path) -> list[Violations]:
     fields = Violations.__dataclass_fields__
     rows = []
     for r in data["runs"]:
-        kw: dict[str, Any] = {k: (math.nan if r[k] is None else r[k]) for k in fields}
+        kw: dict[str, Any] = {k: (math.nan if r[k] is None else r[k]) for k in fields if k in r}
         rows.append(Violations(**kw))
     return rows
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m service.scenario.thesis.model_error OUT NAME STUDY.json...``: one combined table."""
+    """``python -m service.scenario.thesis.model_error OUT NAME SOURCE...``: one combined table.
+
+    Each SOURCE is a table ``<study>.json`` written by `write_table`, or ``STUDY.yaml:RUNS_DIR``:
+    the study's finished runs in ``RUNS_DIR`` evaluated afresh (`rows_from_runs`).
+    """
     import sys
 
     args = list(sys.argv[1:] if argv is None else argv)
     if len(args) < 3:
-        print("usage: python -m service.scenario.thesis.model_error OUT_DIR NAME STUDY.json...",
-              file=sys.stderr)
+        print("usage: python -m service.scenario.thesis.model_error OUT_DIR NAME "
+              "(STUDY.json | STUDY.yaml:RUNS_DIR)...", file=sys.stderr)
         return 2
-    out, name, files = Path(args[0]), args[1], [Path(a) for a in args[2:]]
-    rows = [r for f in files for r in load_rows(f)]
+    out, name = Path(args[0]), args[1]
+    rows: list[Violations] = []
+    for src in args[2:]:
+        study, sep, runs = src.partition(":")
+        rows += rows_from_runs(Path(study), Path(runs)) if sep else load_rows(Path(src))
     for p in write_table(name, rows, out):
         print(p)
     return 0
