@@ -76,7 +76,7 @@ def _cmd_certs(args: argparse.Namespace) -> int:
     from service.config.cell import load_cell
 
     cell = load_cell(args.cell)
-    folder = cell.security.certs
+    folder = cell.security.cert_dir
     written = write_certs(folder, cell.listen_hosts(), cell=cell.name, force=args.force)
     if written:
         print(f"wrote {folder}: {CA_CERT} and key/certificate of {', '.join(written)} (keys mode 0600)")

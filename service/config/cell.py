@@ -208,7 +208,8 @@ class SecurityConfig(StrictModel):
             certificate and accepts only peers with a certificate of the cell's CA, and access
             control also checks the certificate's common name.
         certs: The certificates folder (CA and one key/certificate per identity, relative to the
-            cell file); create it with ``phri certs <cell.yaml>``.
+            cell file); None: ``certs/`` beside the credentials file (see `cert_dir`). Create
+            it with ``phri certs <cell.yaml>``.
         usrpwd: Under ``tls``, user/password authentication stays on top of the certificates
             (defence in depth: a process needs its key and its password); ``false``: certificates
             only. Must stay on under ``tcp``.
@@ -219,7 +220,7 @@ class SecurityConfig(StrictModel):
     mode: Literal["auto", "on", "off"] = "auto"
     credentials: Path = Field(default=Path("runs/credentials"), validate_default=True)
     transport: Literal["tcp", "tls"] = "tcp"
-    certs: Path = Field(default=Path("runs/certs"), validate_default=True)
+    certs: Path | None = None
     usrpwd: bool = True
     verify_name: bool = True
 
@@ -248,7 +249,12 @@ class SecurityConfig(StrictModel):
         """The file whose presence turns ``auto`` on (credentials; the CA certificate without usrpwd)."""
         from service.bus.security import CA_CERT
 
-        return self.credentials if self.usrpwd else self.certs / CA_CERT
+        return self.credentials if self.usrpwd else self.cert_dir / CA_CERT
+
+    @property
+    def cert_dir(self) -> Path:
+        """The certificates folder (``certs``, else ``certs/`` beside the credentials file)."""
+        return self.certs if self.certs is not None else self.credentials.parent / "certs"
 
 
 class CellConfig(StrictModel):
@@ -363,7 +369,7 @@ class CellConfig(StrictModel):
         """``bus`` with the authentication of ``identity`` and the cell's access-control rules.
 
         Unchanged when the cell is not `secure`. Under ``transport: tls``: the identity's mutual
-        TLS (certificate and key from ``security.certs``), and user/password on top when
+        TLS (certificate and key from `SecurityConfig.cert_dir`), and user/password on top when
         ``security.usrpwd``.
 
         Raises:
@@ -386,7 +392,7 @@ class CellConfig(StrictModel):
         if sec.usrpwd:
             auth, known = auth_for(sec.credentials, identity)
             users = sorted(set(users) | set(known))
-        tls = tls_for(sec.certs, identity, verify_name=sec.verify_name) if sec.tls else None
+        tls = tls_for(sec.cert_dir, identity, verify_name=sec.verify_name) if sec.tls else None
         rules = acl_rules(self.name, [r.name for r in self.robots])
         return bus.model_copy(update={"auth": auth, "tls": tls, "acl": rules, "known_users": users})
 

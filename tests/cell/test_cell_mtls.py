@@ -75,8 +75,10 @@ def _openssl(*args):
 def test_certs_command_tls_bus_and_validation(tmp_path):
     cell = _tls_cell(tmp_path)
     c = load_cell(cell)
-    folder = c.security.certs
-    assert folder == tmp_path / "runs" / "certs"
+    folder = c.security.cert_dir
+    assert folder == tmp_path / "runs" / "certs"  # beside the credentials by default
+    moved = c.security.model_copy(update={"credentials": tmp_path / "elsewhere" / "creds"})
+    assert moved.cert_dir == tmp_path / "elsewhere" / "certs"
     assert (folder / CA_CERT).is_file() and stat.S_IMODE(os.stat(folder / CA_KEY).st_mode) == 0o600
     for ident in c.identities():
         cert, key = cert_paths(folder, ident)
@@ -178,7 +180,7 @@ def test_mtls_driver_refuses_strangers_applies_0_rogue_commands_and_obeys_its_co
             raw = zenoh.Config()
             for k, v in (("mode", "peer"), ("connect/endpoints", [drv_ep]),
                          ("scouting/multicast/enabled", False),
-                         ("transport/link/tls", {"root_ca_certificate": str(c.security.certs / CA_CERT)}),
+                         ("transport/link/tls", {"root_ca_certificate": str(c.security.cert_dir / CA_CERT)}),
                          ("transport/auth/usrpwd", {"user": auth.user, "password": auth.password})):
                 raw.insert_json5(k, json.dumps(v))
             _no_session(zenoh.open(raw), "no certificate")
