@@ -3,6 +3,8 @@
 - ``phri certs`` writes the CA and a key/certificate per identity (keys 0600, common name = identity,
   signed by the CA as ``openssl verify`` checks); the processes' Zenoh configs carry them; the cell
   file rejects mixed endpoints and a process with a missing certificate names the file.
+- ``verify_name``: a listener whose certificate does not name the endpoint's host is refused (and
+  accepted with the check off).
 - Against a TLS driver: a client without a certificate (but with a valid password), a client with
   a certificate of another CA, and plain TCP open no session; valid certificates of a non-controller
   identity, and the controller's certificate with another identity's password (or the reverse), send
@@ -20,7 +22,7 @@ import time
 import pytest
 import yaml
 import zenoh
-from cell_helpers import endpoints, processes, wait_for, write_cell
+from cell_helpers import endpoints, free_port, processes, wait_for, write_cell
 from test_cell_security import N_ROGUE, _driver_status, _rogue_commands
 
 from service.bus.presence import query_status
@@ -30,6 +32,7 @@ from service.bus.security import (
     access_control,
     acl_rules,
     cert_paths,
+    tls_for,
     write_certs,
     write_credentials,
 )
@@ -94,6 +97,12 @@ def test_certs_command_tls_bus_and_validation(tmp_path):
     os.unlink(cert_paths(folder, "tools")[0])
     assert write_certs(folder, c.listen_hosts(), cell=c.name) == ["tools"]  # completed from the same CA
     assert (folder / CA_CERT).read_bytes() == before
+    os.rename(folder / CA_KEY, tmp_path / "ca.key.away")
+    os.unlink(cert_paths(folder, "tools")[0])
+    with pytest.raises(ConfigError, match=f"{folder / CA_KEY}: the CA key is needed"):
+        write_certs(folder, c.listen_hosts(), cell=c.name)
+    os.rename(tmp_path / "ca.key.away", folder / CA_KEY)
+    assert write_certs(folder, c.listen_hosts(), cell=c.name) == ["tools"]
 
     # the driver's Zenoh config: mutual TLS with its own key, only the tls protocol, user/password on top
     bus = c.driver_bus(c.robots[0])
@@ -139,6 +148,28 @@ def test_certs_command_tls_bus_and_validation(tmp_path):
         c.with_security("off").driver_bus(c.robots[0])
     with pytest.raises(BusError, match="'tls/' endpoint needs"):
         open_session(BusConfig(connect=[endpoints(cell)["driver"]]))
+
+
+def test_verify_name_checks_the_listeners_host(tmp_path):
+    """A listener on 127.0.0.2 whose certificate names only the loopback names of 127.0.0.1."""
+    folder = tmp_path / "certs"
+    write_certs(folder, {"a": [], "b": []})
+    port = free_port()
+    ep = f"tls/127.0.0.2:{port}"
+    listener = open_session(BusConfig(listen=[ep], tls=tls_for(folder, "a")))
+    try:
+        peers = {}
+        for verify in (True, False):
+            s = open_session(BusConfig(connect=[ep], connect_timeout_ms=500,
+                                       tls=tls_for(folder, "b", verify_name=verify)))
+            try:
+                wait_for(lambda s=s: list(s.info.peers_zid()), timeout=1.0 if verify else 10.0)
+                peers[verify] = len(list(s.info.peers_zid()))
+            finally:
+                close_session(s)
+    finally:
+        close_session(listener)
+    assert peers == {True: 0, False: 1}
 
 
 def test_access_control_pairs_of_user_and_certificate():
