@@ -304,7 +304,7 @@ def tls_for(folder: Path, identity: str, *, verify_name: bool = True) -> TlsConf
 
 def endpoint_host(endpoint: str) -> str:
     """The host of a ``<protocol>/<host>:<port>`` endpoint (brackets of an IPv6 address removed)."""
-    addr = endpoint.split("/", 1)[-1].split("#", 1)[0]
+    addr = endpoint.split("/", 1)[-1].split("#", 1)[0].split("?", 1)[0]
     host = addr.rsplit(":", 1)[0] if ":" in addr else addr
     return host[1:-1] if host.startswith("[") and host.endswith("]") else host
 
