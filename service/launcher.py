@@ -263,8 +263,11 @@ def _cmd_up(args: argparse.Namespace) -> int:
 
 
 def _up_security(cell: CellConfig, *, insecure: bool) -> str:
-    """``phri up``'s security: ``on`` (credentials created when absent) unless ``--insecure``."""
-    from service.bus.security import write_credentials
+    """``phri up``'s security: ``on`` (credentials, and certificates of a TLS cell, created when absent).
+
+    ``off`` with ``--insecure``.
+    """
+    from service.bus.security import write_certs, write_credentials
 
     if insecure:
         msg = ("INSECURE: phri up --insecure: no bus authentication, no access control; any process "
@@ -278,6 +281,11 @@ def _up_security(cell: CellConfig, *, insecure: bool) -> str:
     path = cell.security.credentials
     if write_credentials(path, cell.identities()):
         log.info("created the cell's credentials %s (mode 0600)", path)
+    if cell.security.transport == "tls":
+        written = write_certs(cell.security.cert_dir, cell.listen_hosts(), cell=cell.name)
+        if written:
+            log.info("created certificates of %s in %s (keys mode 0600)", ", ".join(written),
+                     cell.security.cert_dir)
     return "on"
 
 

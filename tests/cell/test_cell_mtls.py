@@ -283,3 +283,19 @@ def test_mtls_without_usrpwd(tmp_path):
             close_session(status)
     assert sent == 300
     assert st["decode"]["accepted"] == 0 and st["replies"] == 0
+
+
+def test_phri_up_creates_the_certificates_of_a_tls_cell(tmp_path):
+    """``phri up``'s security step writes the credentials and, for a TLS cell, every certificate."""
+    from service.launcher import _up_security
+
+    cell = load_cell(_tls_cell(tmp_path, certs=False))
+    folder = cell.security.cert_dir
+    assert not folder.exists()
+    assert _up_security(cell, insecure=False) == "on"
+    assert cell.security.credentials.is_file()
+    for identity in cell.identities():
+        for path in cert_paths(folder, identity):
+            assert path.is_file(), path
+    assert (folder / "ca.pem").is_file()
+    assert _up_security(cell, insecure=False) == "on"  # a second start keeps what is there
