@@ -81,7 +81,7 @@ as in the thesis. An infinite position limit with a finite activation makes that
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -210,6 +210,25 @@ def make_limits(
     return lim
 
 
+def _ufunc_clip() -> Callable[..., FloatArray]:
+    """The ``clip`` ufunc of numpy (``np.clip`` adds microseconds of Python around it), or a fallback."""
+    clip = getattr(getattr(getattr(np, "_core", None), "umath", None), "clip", None)
+    if isinstance(clip, np.ufunc):
+        x = np.array([-3.0, 0.5, 3.0, np.nan])
+        got = clip(x, np.full(4, -1.0), np.full(4, 2.0), out=np.zeros(4))
+        if np.array_equal(got, [-1.0, 0.5, 2.0, np.nan], equal_nan=True):
+            return clip
+
+    def fallback(x: FloatArray, lo: FloatArray, hi: FloatArray, out: FloatArray) -> FloatArray:
+        np.maximum(x, lo, out=out)
+        return np.minimum(out, hi, out=out)
+
+    return fallback
+
+
+_clip = _ufunc_clip()
+"""``_clip(x, lo, hi, out=out)``: ``min(max(x, lo), hi)`` elementwise, NaN kept (one ufunc call)."""
+
 _NO_LIMIT = 1e200
 """Finite stand-in of a missing position limit: every position term of that side is then larger
 than any velocity or acceleration bound (and the side is never past it)."""
@@ -254,6 +273,13 @@ class ShapingWork:
         self.free = np.zeros(shape, dtype=bool)
         self.any_free = False
         self.any_activation = False
+        # Unmirrored output (row 1 is c̈_min): the acceleration range and the inactive values.
+        self.sign = np.array([[1.0], [-1.0]])
+        self.sign_dt = np.zeros((2, 1))
+        self.signed_inf = np.array([[math.inf], [-math.inf]])
+        self.clip_lo, self.clip_hi = np.zeros(shape), np.zeros(shape)
+        self.hi_row, self.lo_row = self.box[0], self.box[1]
+        self._no_conflict = np.zeros(m, dtype=bool).tobytes()
 
     def prepare(self, lim: ShapingLimits, dt: float | None = None) -> None:
         """Cache the stacked per-side constants of ``lim`` (no-op for the cached object and δt)."""
@@ -270,6 +296,8 @@ class ShapingWork:
             self.top[0], self.top[1] = lim.a_max, -lim.a_min
             self.bottom[0], self.bottom[1] = lim.a_min, -lim.a_max
             np.minimum(self.top, 1e200, out=self.top_fin)
+            self.clip_lo[0], self.clip_lo[1] = lim.a_min, lim.a_min
+            self.clip_hi[0], self.clip_hi[1] = lim.a_max, lim.a_max
             self.half_omega[:] = 0.5 * lim.recovery_rate
             self.minus_two_omega[:] = -2.0 * lim.recovery_rate
             self.act[:] = lim.activation
@@ -282,6 +310,7 @@ class ShapingWork:
             if not (dt > 0.0 and math.isfinite(dt)):
                 raise ValueError(f"dt: expected a positive finite control period [s], got {dt}")
             np.multiply(self.inv_brake, 1.0 / dt, out=self.ib_dt)
+            np.multiply(self.sign, 1.0 / dt, out=self.sign_dt)
             self._dt = dt
 
     def shape(self, dt: float) -> None:
@@ -311,22 +340,21 @@ class ShapingWork:
         np.minimum(u, y, out=out)
         np.minimum(out, self.vlim, out=out)
         out -= vv
-        out *= 1.0 / dt
+        # Over δt, and the lower side mirrored back (row 1 becomes c̈_min) in the same call.
+        np.multiply(out, self.sign_dt, out=out)
         if self._d_flat[d.argmin()] < 0.0:
             self._past(dt)
-        # Acceleration range (eq. 4.11-4.12), activation, sides without any limit.
-        np.minimum(out, self.top, out=out)
-        np.maximum(out, self.bottom, out=out)
+        # Acceleration range (eq. 4.11-4.12, unmirrored), activation, sides without any limit.
+        _clip(out, self.clip_lo, self.clip_hi, out=out)
         if self.any_activation:
             np.greater(d, self.act, out=self.mask)
-            np.copyto(out, math.inf, where=self.mask)
+            np.copyto(out, self.signed_inf, where=self.mask)
         if self.any_free:
-            np.copyto(out, math.inf, where=self.free)
-        np.negative(out[1], out=out[1])
+            np.copyto(out, self.signed_inf, where=self.free)
         # Feasibility: a conflict (both sides violated at once) is split in the middle.
-        hi, lo = out[0], out[1]
+        hi, lo = self.hi_row, self.lo_row
         np.less(hi, lo, out=self.conflict)
-        if np.count_nonzero(self.conflict):
+        if self.conflict.tobytes() != self._no_conflict:
             mid = self.mid
             np.add(lo, hi, out=mid, where=self.conflict)  # conflicting rows have finite bounds
             np.multiply(mid, 0.5, out=mid, where=self.conflict)
@@ -348,6 +376,7 @@ class ShapingWork:
         np.subtract(self.vlim, vv, out=y)
         y *= 1.0 / dt
         np.minimum(e, y, out=e)
+        e *= self.sign  # unmirror the lower side, as `shape` did for the inside terms
         np.copyto(out, e, where=mask)
 
 

@@ -20,6 +20,9 @@ class CommandGuard:
 
     def __init__(self, tau_max: FloatArray, margin: float = 1.0) -> None:
         self.limit = np.asarray(tau_max, dtype=float) * margin
+        self._neg_limit = -self.limit
+        self._finite = np.zeros(self.limit.shape, dtype=bool)
+        self._all_finite = np.ones(self.limit.shape, dtype=bool).tobytes()
         self.clamped = 0
         self.non_finite = 0
 
@@ -34,12 +37,15 @@ class CommandGuard:
         Returns:
             True if ``tau`` was usable (possibly clamped), False if the fallback was used.
         """
-        if not np.isfinite(tau).all():
+        np.isfinite(tau, out=self._finite)
+        if self._finite.tobytes() != self._all_finite:  # some τᵢ is NaN or ±inf
             self.non_finite += 1
             safe = np.nan_to_num(fallback, nan=0.0, posinf=0.0, neginf=0.0)
             np.clip(safe, -self.limit, self.limit, out=out)
             return False
-        np.clip(tau, -self.limit, self.limit, out=out)
-        if not np.array_equal(out, tau):
+        np.minimum(tau, self.limit, out=out)
+        np.maximum(out, self._neg_limit, out=out)
+        # Finite values, and clipping keeps the bits of a value inside the limits (also -0.0).
+        if out.tobytes() != tau.tobytes():
             self.clamped += 1
         return True

@@ -170,14 +170,15 @@ class Controller:
         np.dot(snap.M, dq, out=self._fallback)
         self._fallback *= -self.stop_damping
         clamped_before = self.guard.clamped
-        if not self.guard.apply(self._tau, self._fallback, self._cmd_tau) or not ok:
+        usable = self.guard.apply(self._tau, self._fallback, self._cmd_tau)  # False: not finite
+        if not usable or not ok:
             self.status.solver_failures += 1
             if ok:
                 self.event(t, "non_finite_torque", "solver returned a non-finite torque; damping sent")
         if self.guard.clamped != clamped_before:
             self.status.clamped += 1
         # The prediction holds for the next period only if the solver's torque went out unchanged.
-        self._hint_ok = bool(ok and self.guard.clamped == clamped_before and np.isfinite(self._tau).all())
+        self._hint_ok = ok and usable and self.guard.clamped == clamped_before
         self.status.cycles += 1
         self.status.compute_us = (time.perf_counter() - start) * 1e6
         return CommandMessage(seq=msg.seq, joint_position=q.copy(), torque=self._cmd_tau.copy())

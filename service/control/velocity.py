@@ -38,6 +38,7 @@ class VelocityEstimator:
         self._q_prev = np.zeros(n)
         self._v = np.zeros(n)
         self._raw = np.zeros(n)
+        self._corr = np.zeros(n)
         self._primed = False
 
     @property
@@ -65,7 +66,8 @@ class VelocityEstimator:
         np.subtract(q, self._q_prev, out=self._raw)
         self._raw *= 1.0 / self.dt
         if ddq is not None:
-            self._raw += (0.5 * self.dt) * ddq
+            np.multiply(ddq, 0.5 * self.dt, out=self._corr)
+            self._raw += self._corr
         self._raw -= self._v
         self._raw *= self.alpha
         self._v += self._raw

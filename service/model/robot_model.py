@@ -171,7 +171,7 @@ class RobotModel:
         self.snapshot = ModelSnapshot(
             q=self._q, dq=self._dq, M=self._M,
             M_inv=_live_view(lambda: d.Minv, d, "data.Minv"),
-            L=np.zeros((n, n)), nu=self._nu, g=self._g, frames={},
+            L=np.zeros((n, n)), nu=self._nu, g=self._g, frames={}, nle=self._nle,
         )
         for name in ("tcp", "flange", *frames):
             self.track_frame(name)

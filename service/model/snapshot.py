@@ -57,10 +57,11 @@ class ModelSnapshot:
         M_inv: Its inverse, symmetric, shape (nv, nv).
         nu: Coriolis and centrifugal torques ``ν = C(q, q̇) q̇`` [Nm], shape (nv,).
         g: Gravity torques [Nm], shape (nv,). Dynamics: ``M q̈ + ν + g = τ + τ_ext``.
+        nle: ``ν + g`` [Nm], shape (nv,) (the model's own sum, so ``M q̈ + nle`` is one addition).
         frames: Frame name -> `FrameState` for every frame the model was asked to track.
     """
 
-    __slots__ = ("M", "M_inv", "_L", "_L_buf", "_L_stale", "dq", "frames", "g", "nu", "q", "t")
+    __slots__ = ("M", "M_inv", "_L", "_L_buf", "_L_stale", "dq", "frames", "g", "nle", "nu", "q", "t")
 
     def __init__(
         self,
@@ -73,6 +74,7 @@ class ModelSnapshot:
         nu: FloatArray,
         g: FloatArray,
         frames: dict[str, FrameState],
+        nle: FloatArray,
     ) -> None:
         """Wrap the owner's buffers; ``L`` is the buffer the Cholesky factor is written to."""
         self.t = 0.0
@@ -85,6 +87,7 @@ class ModelSnapshot:
         self._L_stale = True
         self.nu = _readonly(nu)
         self.g = _readonly(g)
+        self.nle = _readonly(nle)
         self.frames = frames
 
     @property

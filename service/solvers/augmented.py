@@ -123,7 +123,7 @@ class AugmentedProjectorSolver(ProjectorSolver):
         self._all_rows = False  # the levels' rows of _rows now hold Ĵ, not the closed form's
         Mi = snap.M_inv
         a, vn = self._acc, self._vn
-        np.copyto(a, self._a0 if top else self._a_nu)
+        np.copyto(a, self._a0 if top else self._nu_acc())
         self._top = top
         self.shortcut_used = False
         N: FloatArray | None = self._N0 if top else None
@@ -199,6 +199,14 @@ class AugmentedProjectorSolver(ProjectorSolver):
         self._fast = True
         self._fast_snap = snap
         self._fast_top = False
+        if lv.inv.vectors is None or lv.inv.kept == lv.k:
+            # No saturated row and every task row kept: B = J₁, β = ẍ₁ - J̇₁ q̇ are read where
+            # they are (a saturated row later copies them below its rows, `_task_rows`).
+            self._kk = lv.k
+            self._n_valid = -1
+            self.shortcut_used = True
+            self._least_distance_on(J1, lv.r0)
+            return True
         self._task_rows(lv)
         self._least_distance(0)
         return True
@@ -255,7 +263,10 @@ class AugmentedProjectorSolver(ProjectorSolver):
     def _least_distance(self, m: int) -> None:
         """``q̈ = q̈₂ + Bᵀ (B Bᵀ)⁻¹ (β - B q̈₂)`` for the m saturated rows and task 1's rows."""
         mm = self._mm
-        B = self._rows[mm - m : mm + self._kk]
+        self._least_distance_on(self._rows[mm - m : mm + self._kk], self._beta[mm - m : mm + self._kk])
+
+    def _least_distance_on(self, B: FloatArray, beta: FloatArray) -> None:
+        """``q̈ = q̈₂ + Bᵀ (B Bᵀ)⁻¹ (β - B q̈₂)`` for the rows ``B`` and their targets ``β``."""
         q2 = self.levels[-1].r0
         a = self._acc
         rows = B.shape[0]
@@ -264,7 +275,7 @@ class AugmentedProjectorSolver(ProjectorSolver):
             return
         y = self._y[:rows]
         np.dot(B, q2, out=y)
-        np.subtract(self._beta[mm - m : mm + self._kk], y, out=y)
+        np.subtract(beta, y, out=y)
         G = self._G[rows]
         np.dot(B, B.T, out=G)
         np.dot(_lapack.solve(G, y), B, out=a)

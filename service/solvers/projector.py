@@ -27,6 +27,7 @@ from service.config.base import StrictModel
 from service.constraints.base import Constraint
 from service.errors import ShapeError, SolverError
 from service.model.snapshot import FloatArray, ModelSnapshot
+from service.solvers import _lapack
 from service.solvers.base import Solver, SolverResult
 from service.solvers.singular import SingularityConfig, SmoothInverse
 from service.solvers.sjs import SaturationConfig, SaturationLoop
@@ -89,6 +90,7 @@ class _Level:
         self.Li = np.zeros((k, k))  # Λ̂⁻¹
         self.L = np.zeros((k, k))  # Λ̂ (regularised)
         self.D = np.zeros((k, k))  # IWIS damping matrix
+        self.psd = PsdDamping(k)  # its buffers when Λ̂ is singular
         self.r = np.zeros(k)  # residual acceleration
         self.r0 = np.zeros(k)  # ẍ - J̇ q̇ of this cycle (the residual at a = 0)
         self.fk = np.zeros(k)  # IWIS spring-damper part
@@ -116,7 +118,8 @@ class ProjectorSolver(Solver):
 
     name = "projector"
     _tau_from_acc = False
-    """True when `_hierarchy` leaves only the acceleration; `solve` then sets ``τ = M q̈ + ν``."""
+    """True when `_hierarchy` leaves only the acceleration; `solve` then sets the total torque
+    ``τ = M q̈ + ν + g`` from it (``_tau`` is not used)."""
 
     def __init__(
         self,
@@ -163,10 +166,13 @@ class ProjectorSolver(Solver):
         self._tau0 = np.zeros(n)
         self._N0 = np.eye(n)
         self._a0 = np.zeros(n)
-        # Output of `_hierarchy`: torque without g, acceleration without τ_ext.
+        # Output of `_hierarchy`: torque without g (not with `_tau_from_acc`), acceleration
+        # without τ_ext.
         self._tau = np.zeros(n)
         self._acc = np.zeros(n)
-        self._a_nu = np.zeros(n)  # -M⁻¹ ν
+        self._a_nu = np.zeros(n)  # -M⁻¹ ν, read through `_nu_acc`
+        self._a_nu_stale = True
+        self._snap: ModelSnapshot | None = None  # the snapshot of the cycle being solved
         self._a_ext = np.zeros(n)  # M⁻¹ τ_ext
         self._vn = np.zeros(n)
         self._vn2 = np.zeros(n)
@@ -229,17 +235,18 @@ class ProjectorSolver(Solver):
             np.subtract(terms.ddx, terms.dJdq, out=lv.r0)
         self._check_joint_shortcut(snap)
         Mi = snap.M_inv
-        np.dot(Mi, snap.nu, out=self._a_nu)
-        np.negative(self._a_nu, out=self._a_nu)
+        self._snap = snap
+        self._a_nu_stale = True  # -M⁻¹ν on first use (the closed forms without saturation need none)
         np.dot(Mi, tau_ext, out=self._a_ext)
         if self.sjs is not None:
             self.sjs.run(snap, dt)
         elif not self._fast_begin(snap):
             self._hierarchy(snap, top=False)
-        if self._tau_from_acc:  # τ (without g) from the hierarchy's acceleration: M q̈ + ν
-            np.dot(snap.M, self._acc, out=self._tau)
-            self._tau += snap.nu
-        np.add(self._tau, snap.g, out=res.tau)
+        if self._tau_from_acc:  # the total torque from the hierarchy's acceleration: M q̈ + ν + g
+            np.dot(snap.M, self._acc, out=res.tau)
+            res.tau += snap.nle
+        else:
+            np.add(self._tau, snap.g, out=res.tau)
         np.add(self._acc, self._a_ext, out=res.ddq)
         if self._clip is not None:
             self._apply_clip(snap, t)
@@ -279,11 +286,22 @@ class ProjectorSolver(Solver):
             res.diag.events.append(f"{self.name}: torque_clip released at t = {t:.3f} s")
         self._clip_binding = binding
 
+    def _nu_acc(self) -> FloatArray:
+        """``-M⁻¹ ν`` of the cycle being solved (computed on the first call of the cycle)."""
+        if self._a_nu_stale:
+            snap = self._snap
+            if snap is None:  # pragma: no cover - only called from within `solve`
+                raise SolverError(f"{self.name}: no cycle is being solved")
+            np.dot(snap.M_inv, snap.nu, out=self._a_nu)
+            np.negative(self._a_nu, out=self._a_nu)
+            self._a_nu_stale = False
+        return self._a_nu
+
     @abstractmethod
     def _hierarchy(self, snap: ModelSnapshot, top: bool) -> None:
         """Compute the tasks' acceleration ``_acc`` and (unless ``_tau_from_acc``) torque ``_tau``.
 
-        With ``_tau_from_acc``, `solve` forms the torque (no g) once from ``_acc``.
+        With ``_tau_from_acc``, `solve` forms the total torque once from ``_acc``.
 
         Args:
             snap: The snapshot.
@@ -365,13 +383,54 @@ class ProjectorSolver(Solver):
         if lv.inv.regular:
             double_diagonalization_damping(lv.L, terms.stiffness, terms.damping, out=lv.D)
         else:
-            psd_damping(lv.L, terms.stiffness, terms.damping, out=lv.D)
+            lv.psd(lv.L, terms.stiffness, terms.damping, lv.D)
         np.dot(lv.L, lv.r, out=lv.f)
         np.dot(lv.D, terms.derror, out=lv.fk)
         lv.f += lv.fk
         np.multiply(terms.stiffness, terms.error, out=lv.fk)
         lv.f += lv.fk
         return lv.f
+
+
+class PsdDamping:
+    """Preallocated `psd_damping` for matrices of size ``k`` (the per-cycle path of a level).
+
+    The factors that depend only on ``K`` and ``ξ`` (``1/(k_i k_j)^{1/2}`` and
+    ``2 (ξ_i ξ_j k_i k_j)^{1/2}``) are cached and recomputed only when the gains change (a
+    speed-limited task scales its stiffness); a call is then four numpy calls around one
+    LAPACK ``syevd`` (`service.solvers._lapack`).
+
+    Args:
+        k: Matrix size.
+    """
+
+    def __init__(self, k: int) -> None:
+        self.k = k
+        self._key = b""
+        self._inv_kk = np.zeros((k, k))  # 1 / (k_i k_j)^{1/2}
+        self._gg2 = np.zeros((k, k))  # 2 (ξ_i ξ_j k_i k_j)^{1/2}
+        self._L0 = np.zeros((k, k))
+        self._VS = np.zeros((k, k))
+        self._S = np.zeros((k, k))
+
+    def __call__(self, Lambda: FloatArray, K: FloatArray, xi: FloatArray, out: FloatArray) -> FloatArray:
+        """``D`` of `psd_damping` for ``Λ ∈ R^{k×k}``, ``K, ξ ∈ R^k``, written into ``out``."""
+        key = K.tobytes() + xi.tobytes()
+        if key != self._key:
+            ks = np.sqrt(np.maximum(K, 1e-12))
+            np.divide(1.0, np.outer(ks, ks), out=self._inv_kk)
+            g = ks * np.sqrt(np.maximum(xi, 0.0))
+            np.multiply(np.outer(g, g), 2.0, out=self._gg2)
+            self._key = key
+        # Λ₀ = K^{-1/2} Λ K^{-1/2} (the eigen-solver reads its lower triangle), S = Λ₀^{1/2}.
+        np.multiply(Lambda, self._inv_kk, out=self._L0)
+        w, V = _lapack.eigh(self._L0)
+        np.maximum(w, 0.0, out=w)
+        np.sqrt(w, out=w)
+        np.multiply(V, w, out=self._VS)
+        np.dot(self._VS, V.T, out=self._S)
+        np.multiply(self._S, self._gg2, out=out)
+        return out
 
 
 def psd_damping(
@@ -385,6 +444,8 @@ def psd_damping(
     ``Λ`` loses rank (the regularised inertia of a singular task). Per-coordinate ratios enter
     symmetrically as ``ξ^{1/2} (·) ξ^{1/2}``. Agrees with
     `service.tasks.impedance.double_diagonalization_damping` for a definite ``Λ`` and one ratio.
+    ``Λ`` must be symmetric (its lower triangle is read). The per-cycle path keeps one
+    `PsdDamping` per level instead (same result, no allocation).
 
     Args:
         Lambda: ``Λ ∈ R^{k×k}``, symmetric positive semi-definite.
@@ -395,11 +456,9 @@ def psd_damping(
     Returns:
         ``out``.
     """
-    ks = np.sqrt(np.maximum(K, 1e-12))
-    L0 = Lambda / np.outer(ks, ks)
-    w, V = np.linalg.eigh(0.5 * (L0 + L0.T))
-    S = (V * np.sqrt(np.maximum(w, 0.0))) @ V.T
-    g = ks * np.sqrt(np.maximum(xi, 0.0))
-    np.multiply(S, np.outer(g, g), out=out)
-    out *= 2.0
-    return out
+    return PsdDamping(Lambda.shape[0])(
+        np.ascontiguousarray(Lambda, dtype=np.float64),
+        np.asarray(K, dtype=np.float64),
+        np.asarray(xi, dtype=np.float64),
+        out,
+    )

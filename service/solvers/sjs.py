@@ -95,6 +95,7 @@ from pydantic import Field
 from service.config.base import StrictModel
 from service.constraints.base import Constraint
 from service.constraints.stack import ConstraintStack
+from service.errors import SolverError
 from service.model.snapshot import FloatArray, ModelSnapshot
 from service.solvers import _lapack
 
@@ -170,11 +171,17 @@ class SaturationLoop:
         self.ddc = np.zeros(m)
         """Predicted constraint accelerations of the final solution [units/s²]."""
         self._v = np.zeros((2, m))  # violations: row 0 of c̈_max, row 1 of c̈_min
+        self._v_flat = self._v.reshape(-1)
+        self._v_hi, self._v_lo = self._v[0], self._v[1]
         self._y = np.zeros(m)  # J_c q̈ of the current solution (without τ_ext)
         self._ddc0 = np.zeros(m)  # J_c M⁻¹ τ_ext + J̇_c q̇
         # Bounds on J_c q̈: [c̈_min, c̈_max] - ddc0; ∓inf for rows saturated or skipped.
-        self._hi_w = np.zeros(m)
-        self._lo_w = np.zeros(m)
+        self._box = self.stack.work.box  # [c̈_max; c̈_min] rows: hi and lo are its views
+        if not (np.shares_memory(self._box[0], self.hi) and np.shares_memory(self._box[1], self.lo)):
+            raise SolverError("sjs: the constraint stack's bounds are not rows of its box buffer")
+        self._box_w = np.zeros((2, m))
+        self._hi_w = self._box_w[0]
+        self._lo_w = self._box_w[1]
         self._unit = self.stack.unit
         self._unit_rows = [(j, i) for j, i in enumerate(self._unit) if i >= 0]
         self.m_max = solver._mm
@@ -257,13 +264,12 @@ class SaturationLoop:
         # and with the drift, J_c M⁻¹ (τ_ext - ν) + J̇_c q̇ (what c̈ would be with τ = g).
         np.dot(self.Jc, self.solver._a_ext, out=self._ddc0)
         self._ddc0 += self.dJc
-        np.subtract(self.hi, self._ddc0, out=self._hi_w)
-        np.subtract(self.lo, self._ddc0, out=self._lo_w)
+        np.subtract(self._box, self._ddc0, out=self._box_w)  # both bounds in one call
 
     def _drift(self, j: int) -> float:
         """``c̈_drift`` of row ``j``: its ``c̈`` at ``τ = g``, ``J_c M⁻¹(τ_ext - ν) + J̇_c q̇``."""
         i = self._unit[j]
-        a_nu = self.solver._a_nu
+        a_nu = self.solver._nu_acc()
         return float(self._ddc0[j]) + (float(a_nu[i]) if i >= 0 else float(np.dot(self.Jc[j], a_nu)))
 
     def _block(self, j: int) -> None:
@@ -277,14 +283,14 @@ class SaturationLoop:
 
     def _predict(self) -> tuple[int, float]:
         """``J_c q̈`` of the current solution; returns the worst free row and its violation."""
-        y, v = self._y, self._v
+        y = self._y
         np.dot(self.Jc, self.solver._acc, out=y)
-        np.subtract(y, self._hi_w, out=v[0])
-        np.subtract(self._lo_w, y, out=v[1])
-        k = int(v.argmax())
-        self._upper = k < self.m  # the worst violation is of c̈_max
-        j = k if self._upper else k - self.m
-        return j, float(v[0 if self._upper else 1, j])
+        np.subtract(y, self._hi_w, out=self._v_hi)
+        np.subtract(self._lo_w, y, out=self._v_lo)
+        k = int(self._v_flat.argmax())
+        m = self.m
+        self._upper = upper = k < m  # the worst violation is of c̈_max
+        return (k if upper else k - m), float(self._v_flat[k])
 
     def run(self, snap: ModelSnapshot, dt: float) -> None:
         """Run the loop for this cycle; leaves the torque (no g) and acceleration in the solver.
@@ -343,7 +349,7 @@ class SaturationLoop:
                     self._level(m)
                     s._hierarchy(snap, top=True)
         np.add(self._y, self._ddc0, out=self.ddc)
-        if self._hysteretic:
+        if self._hysteretic and (self.sat_rows or self._prev):
             self._prev[:] = self.sat_rows
             self._prev_up[:] = [bool(self.target[self.m_max - 1 - k] >= self.hi[r])
                                 for k, r in enumerate(self.sat_rows)]
@@ -445,7 +451,7 @@ class SaturationLoop:
         if not s._tau_from_acc:
             np.dot(F, U, out=s._tau0)
         np.dot(F, W, out=s._a0)
-        s._a0 += s._a_nu
+        s._a0 += s._nu_acc()
         np.dot(U.T, W, out=self._NN)
         np.subtract(s._eye, self._NN, out=s._N0)
 
@@ -575,7 +581,7 @@ class SaturationLoop:
         JS = self.Jc[idx]
         P = JS @ self._W[:m].T
         t = np.array(targets)
-        drift = self._ddc0[idx] + JS @ s._a_nu
+        drift = self._ddc0[idx] + JS @ s._nu_acc()
         self._F[:m] = _lapack.solve(P, t - drift)
         rev = slice(mm - m, mm)
         self.JS[rev] = JS[::-1]

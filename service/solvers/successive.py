@@ -85,7 +85,7 @@ class SuccessiveProjectorSolver(ProjectorSolver):
             # The task alone: JhMi = J M⁻¹, Λ⁻¹ = J M⁻¹ Jᵀ; Jh = J Nᵀ, so Jhᵀ f = N Jᵀ f.
             np.dot(J, Mi, out=lv.JhMi)
             np.dot(J, lv.JhMi.T, out=lv.Li)
-            self._task_force(lv, self._a_nu)
+            self._task_force(lv, self._nu_acc())
             if i == 0:
                 np.copyto(lv.Jh, J)
             else:
@@ -117,4 +117,4 @@ class SuccessiveProjectorSolver(ProjectorSolver):
             np.dot(self._N0, self._tau_stack, out=self._tau)
             self._tau += self._tau0
         np.dot(snap.M_inv, self._tau, out=self._acc)
-        self._acc += self._a_nu
+        self._acc += self._nu_acc()

@@ -124,13 +124,16 @@ class CartesianPositionTask(SelectedImpedanceTask):
                 r0 = int(self.rows[0])
                 sl = slice(r0, r0 + self.dim)
                 self._xv, self._dxv, self._ddxv = ref.x[sl], ref.dx[sl], ref.ddx[sl]
-            np.copyto(self._J, self._Jv)
-            np.copyto(self._dJdq, self._dJv)
+                # J and J̇ q̇ are the frame's rows themselves (read-only views the model
+                # refreshes in place): no copy per cycle.
+                self._terms = self._terms._replace(J=self._Jv, dJdq=self._dJv)
             np.subtract(self._xv, self._pv, out=self._e)
             np.subtract(self._dxv, self._vv, out=self._de)
             self._apply_impedance(snap, self._ddxv, ref.max_speed, ref.extra_distance)
             return self._terms
         r = self.rows
+        if self._terms.J is not self._J:  # pragma: no cover - rows are fixed at construction
+            self._terms = self._terms._replace(J=self._J, dJdq=self._dJdq)
         fs.J.take(r, 0, out=self._J)
         fs.dJdq.take(r, out=self._dJdq)
         sel = self._tmp

@@ -97,6 +97,7 @@ class SelectedImpedanceTask(Task):
         self.K0 = stiffness.copy()
         self._D[:] = damping
         np.copyto(self._K, self.K0)
+        self._K_is_K0 = True  # K holds K0 (it differs only after a speed-limited cycle)
         self._gain = np.zeros(k)
         if kind is ImpedanceKind.OSC and speed_limited:
             np.divide(self.K0, damping, out=self._gain)
@@ -146,15 +147,19 @@ class SelectedImpedanceTask(Task):
         e, de, K = self._e, self._de, self._K
         if math.isinf(max_speed):
             self.speed_factor = 1.0
-            np.copyto(K, self.K0)
+            if not self._K_is_K0:
+                np.copyto(K, self.K0)
+                self._K_is_K0 = True
         else:
+            self._K_is_K0 = False
             path_error(e, extra_distance, out=e)
             if self.kind is ImpedanceKind.OSC:
                 np.multiply(self._gain, e, out=self._tmp)
                 v = speed_scale(self._tmp, max_speed)
                 np.multiply(self.K0, v, out=K)
             else:
-                A: FloatArray = self._J @ snap.M_inv @ self._J.T
+                J = self._terms.J
+                A: FloatArray = J @ snap.M_inv @ J.T
                 A[np.diag_indices_from(A)] += _LAMBDA_REG
                 Lam: FloatArray = np.linalg.inv(A).astype(np.float64, copy=False)
                 G = damped_velocity_gain(Lam, self.K0, self._D)
