@@ -19,7 +19,7 @@ from service.constraints.frame_rows import FRAME_AXES, vector3, vector3_problem
 from service.constraints.shaped import ShapedConstraint
 from service.constraints.shaping import LinearMotionLimitsConfig, ShapingLimits, make_limits
 from service.errors import ConfigError
-from service.model.snapshot import FloatArray, ModelSnapshot
+from service.model.snapshot import FloatArray, FrameState, ModelSnapshot
 
 if TYPE_CHECKING:
     from service.model.robot_model import RobotModel
@@ -129,6 +129,8 @@ class CartesianWallConstraint(ShapedConstraint):
         self._at_origin = not bool(np.any(self.point_local))
         self._g = np.zeros(6)  # [n; r × n]: J_c = gᵀ J (frame_rows.point_row)
         self._g[:3] = self.normal
+        self._snap: ModelSnapshot | None = None
+        self._fs: FrameState  # set with _snap on the first cycle
 
     @property
     def frames(self) -> tuple[str, ...]:
@@ -138,7 +140,11 @@ class CartesianWallConstraint(ShapedConstraint):
     def _update(self, snap: ModelSnapshot) -> None:
         # J_c = nᵀ J_v + (r × n)ᵀ J_ω = gᵀ J (one product); c, ċ = gᵀ v and the drift
         # nᵀ a_o + (r × n)·α + (ω × r)·(n × ω) in float arithmetic (frame_rows.point_row).
-        f = snap.frame(self.frame)
+        if snap is self._snap:  # a model hands out one snapshot, refreshed in place
+            f = self._fs
+        else:
+            f = self._fs = snap.frame(self.frame)
+            self._snap = snap
         n0, n1, n2 = self._n
         p0, p1, p2 = f.p.tolist()
         v0, v1, v2, w0, w1, w2 = f.v.tolist()
@@ -166,3 +172,61 @@ class CartesianWallConstraint(ShapedConstraint):
             n0 * a0 + n1 * a1 + n2 * a2 + g3 * al0 + g4 * al1 + g5 * al2
             + wr0 * nw0 + wr1 * nw1 + wr2 * nw2
         )
+
+
+class OriginWallGroup:
+    """Walls on the origin of one frame whose rows are consecutive in a `ConstraintStack`.
+
+    Their rows are what each wall's `CartesianWallConstraint._update` gives, computed together:
+    one product ``N J_v`` for the Jacobian rows (``N`` the stacked normals) and the scalars
+    ``c = nᵀ p``, ``ċ = nᵀ v``, ``J̇_c q̇ = nᵀ a_o`` in float arithmetic.
+
+    Args:
+        walls: The walls (at least one; all on ``walls[0].frame`` with the point at its origin).
+        J: The walls' rows of the stack's ``J_c``, shape (k, nv).
+        dJdq: Their rows of ``J̇_c q̇``, shape (k,).
+        c: Their coordinates, shape (k,).
+        dc: Their rates, shape (k,).
+
+    Raises:
+        ConfigError: If a wall is on another frame or not at the frame's origin.
+    """
+
+    def __init__(
+        self,
+        walls: list[CartesianWallConstraint],
+        J: FloatArray,
+        dJdq: FloatArray,
+        c: FloatArray,
+        dc: FloatArray,
+    ) -> None:
+        if not walls:
+            raise ConfigError("wall group: expected at least one wall")
+        self.frame = walls[0].frame
+        bad = [w.name for w in walls if w.frame != self.frame or not w._at_origin]
+        if bad:
+            raise ConfigError(f"wall group on {self.frame!r}: walls {bad} are elsewhere")
+        self.walls = list(walls)
+        self.normals = np.array([w.normal for w in walls])
+        self._n = [w._n for w in walls]
+        self._J, self._dJdq, self._c, self._dc = J, dJdq, c, dc
+        self._snap: ModelSnapshot | None = None
+        self._fs: FrameState  # set with _snap on the first cycle
+        self._J_lin = np.zeros((3, J.shape[1]))
+
+    def update(self, snap: ModelSnapshot) -> None:
+        """Fill the walls' rows (J_c, c, ċ, J̇_c q̇) from the snapshot."""
+        if snap is not self._snap:  # a model hands out one snapshot, refreshed in place
+            self._fs = snap.frame(self.frame)
+            self._J_lin = self._fs.J[:3]
+            self._snap = snap
+        f = self._fs
+        np.dot(self.normals, self._J_lin, out=self._J)
+        p0, p1, p2 = f.p.tolist()
+        v0, v1, v2, _, _, _ = f.v.tolist()
+        a0, a1, a2, _, _, _ = f.dJdq.tolist()
+        c, dc, dd = self._c, self._dc, self._dJdq
+        for i, (n0, n1, n2) in enumerate(self._n):
+            c[i] = n0 * p0 + n1 * p1 + n2 * p2
+            dc[i] = n0 * v0 + n1 * v1 + n2 * v2
+            dd[i] = n0 * a0 + n1 * a1 + n2 * a2

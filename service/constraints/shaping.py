@@ -244,7 +244,7 @@ class ShapingWork:
     copied). The per-side constants derived from a `ShapingLimits` are cached and recomputed only
     when another limits object (or control period) is passed.
 
-    Per cycle the shaping is 22 numpy calls for any number of rows (inside the limits; a few more
+    Per cycle the shaping is 17 numpy calls for any number of rows (inside the limits; a few more
     for rows past a limit, with finite activation distances, or in conflict): the terms of the
     module docstring are evaluated in the velocity form ``c̈ = (w - ċ)/δt`` with
     ``w = min(2d/δt - ċ, y*, v_lim)``, ``y* = ẽ / (½ + √(¼ + ẽ/(b δt)))``, ``ẽ = max(2d/δt - ċ, 0)``
@@ -331,13 +331,14 @@ class ShapingWork:
         # u = 2d/δt - v (term 1 is (u - v)/δt); the shaped term y* (term 3); term 2 is v_lim.
         np.multiply(d, 2.0 / dt, out=u)
         u -= vv
+        # min(u, y*) = u / (½ + √(¼ + ẽ/(b δt))): for u ≥ 0 that is y* (≤ u, the denominator is
+        # ≥ 1), for u < 0 (ẽ = 0) the denominator is exactly 1 and the quotient u.
         np.maximum(u, 0.0, out=e)
         np.multiply(e, self.ib_dt, out=y)
         y += 0.25
         np.sqrt(y, out=y)
         y += 0.5
-        np.divide(e, y, out=y)
-        np.minimum(u, y, out=out)
+        np.divide(u, y, out=out)
         np.minimum(out, self.vlim, out=out)
         out -= vv
         # Over δt, and the lower side mirrored back (row 1 becomes c̈_min) in the same call.

@@ -4,8 +4,9 @@ A solver that handles its constraints row by row (the SJS loop) needs ``J_c``, `
 the boxes of every row stacked. `ConstraintStack` takes the row buffers of its constraints over
 (`Constraint._bind`: each constraint's buffers become views of the stack's), so a cycle is
 
-1. ``_update`` of every shaped constraint (its rows straight into the stack),
-2. one shaping of all rows (`ShapingWork.shape`, 22 numpy calls for any number of rows),
+1. ``_update`` of every shaped constraint (its rows straight into the stack; consecutive walls
+   on the origin of one frame as one `OriginWallGroup`),
+2. one shaping of all rows (`ShapingWork.shape`, 17 numpy calls for any number of rows),
 3. the few per-constraint adjustments (rows without data, sides never limited),
 4. ``compute`` of constraints that shape their own box (e.g. test doubles).
 
@@ -21,6 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from service.constraints.base import Constraint
+from service.constraints.cartesian_wall import CartesianWallConstraint, OriginWallGroup
 from service.constraints.shaped import ShapedConstraint
 from service.constraints.shaping import ShapingLimits, ShapingWork, make_limits
 from service.errors import ShapeError
@@ -98,9 +100,40 @@ class ConstraintStack:
                     if len(nz) == 1 and row[nz[0]] == 1.0:
                         self.unit[s + k] = int(nz[0])
             s += con.dim
+        self._groups = self._group_walls()
         self.limits = ShapingLimits(*(np.concatenate(arrs) for arrs in zip(*parts, strict=True)))
         """The limits of every row (free rows for constraints that shape their own box)."""
         w.prepare(self.limits)
+
+    def _group_walls(self) -> list[OriginWallGroup]:
+        """Runs of 2 or more consecutive walls on the origin of one frame become one group.
+
+        The group computes their rows together (`OriginWallGroup`); they leave `_shaped`.
+        """
+        groups: list[OriginWallGroup] = []
+        run: list[tuple[CartesianWallConstraint, int]] = []
+
+        def close() -> None:
+            if len(run) >= 2:
+                s, e = run[0][1], run[-1][1] + 1
+                walls = [w for w, _ in run]
+                groups.append(OriginWallGroup(walls, self.J[s:e], self.dJdq[s:e], self.c[s:e], self.dc[s:e]))
+                for w in walls:
+                    self._shaped.remove(w)
+            run.clear()
+
+        s = 0
+        for con in self.constraints:
+            mine = con in self._shaped
+            if mine and type(con) is CartesianWallConstraint and con._at_origin:
+                if run and (run[-1][0].frame != con.frame or run[-1][1] != s - 1):
+                    close()
+                run.append((con, s))
+            else:
+                close()
+            s += con.dim
+        close()
+        return groups
 
     def compute(self, snap: ModelSnapshot, dt: float) -> None:
         """Refresh every row and box of the stack for control period ``dt`` [s].
@@ -109,12 +142,14 @@ class ConstraintStack:
             ShapeError: If the snapshot has another number of joints.
             ValueError: If ``dt`` is not positive and finite.
         """
-        if snap.nv != self.nv:
+        if snap.q.shape[0] != self.nv:  # (the nv property costs more than the test)
             raise ShapeError(f"constraint stack: expected a snapshot with {self.nv} joints, got {snap.nv}")
         for con in self._flagging:
             con._inactive[:] = False
         for con in self._shaped:
             con._update(snap)
+        for group in self._groups:
+            group.update(snap)
         self.work.shape(dt)
         for con in self._finishing:
             con._finish()

@@ -248,10 +248,16 @@ class RobotModel:
         _compute_minv(m, d)
         self._M_src.take(self._sym_index, out=self._M_flat, mode="clip")
         np.subtract(self._nle, self._g, out=self._nu)
-        np.concatenate([get(m, d, fid, lwa) for get, fid in self._jobs], out=self._used)
+        jobs = self._jobs
+        if len(jobs) == 2:  # one block (a TCP on the flange): no comprehension frame
+            (get0, fid0), (get1, fid1) = jobs
+            np.concatenate((get0(m, d, fid0, lwa), get1(m, d, fid1, lwa)), out=self._used)
+        else:
+            np.concatenate([get(m, d, fid, lwa) for get, fid in jobs], out=self._used)
         np.dot(self._used, self._dq, out=self._used_q)
-        self.snapshot._mark_updated(t)
-        return self.snapshot
+        snap = self.snapshot
+        snap._mark_updated(t)
+        return snap
 
     def inverse_dynamics(self, q: FloatArray, dq: FloatArray, ddq: FloatArray) -> FloatArray:
         """RNEA torques ``M q̈ + ν + g`` [Nm] (independent of the snapshot; for checks)."""

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from pydantic import Field
 
-from service.model.snapshot import ModelSnapshot
+from service.model.snapshot import FrameState, ModelSnapshot
 from service.references.base import Reference
 from service.references.factory import ReferenceConfig, build_reference
 from service.references.goal import GoalReference
@@ -105,6 +105,8 @@ class CartesianPositionTask(SelectedImpedanceTask):
         self._ddx_d = np.zeros(self.dim)
         self._xv = self._dxv = self._ddxv = self._ddx_d
         self._anchored = False
+        self._snap: ModelSnapshot | None = None
+        self._fs: FrameState  # set with _snap on the first cycle
 
     def reset(self, snap: ModelSnapshot, t: float) -> None:
         """Anchor the reference on the frame's current position."""
@@ -113,7 +115,11 @@ class CartesianPositionTask(SelectedImpedanceTask):
 
     def compute(self, snap: ModelSnapshot, t: float) -> TaskTerms:
         """Refresh the terms at time ``t`` [s]."""
-        fs = snap.frame(self.frame)
+        if snap is self._snap:  # a model hands out one snapshot, refreshed in place
+            fs = self._fs
+        else:
+            fs = self._fs = snap.frame(self.frame)
+            self._snap = snap
         if not self._anchored:
             self.reset(snap, t)
         ref = self.reference
