@@ -9,6 +9,10 @@
 #   noise                encoder noise 5 µrad (1 µrad steps), torque sensor noise 0.2 Nm (0.01 Nm steps)
 #   combined             links +10 %, the payload, friction and noise together
 #
+# The octagon starts from the thesis's q_ini, 2.5 deg beyond the Table 6.1 limits of joints 2 and 6:
+# the table counts joint position excess beyond the start's. The rotation scenario has no limits
+# (the thesis's 2-D orientation task alone): its rows measure the hardware limits only.
+#
 #   .venv/bin/phri study run configs/studies/model_error_ch6.yaml --out out/model_error_ch6
 name: model_error_ch6
 description: "Model error (DCTS, ch. 6): link masses +-10 %, 2 kg payload, friction, sensor noise"
