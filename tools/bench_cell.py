@@ -10,9 +10,11 @@ two Python processes paced at 1 kHz with a 450-byte message (``--floors``): ``ud
 the pong answers in the subscriber callback) and ``zenoh`` (the project's bus layer: sessions
 from `BusConfig`, the pong answering in the callback as the controller does, the ping waiting
 in an `Inbox` with an armed deadline as the driver does). Then it runs each solver in lockstep
-for ``--lockstep-cycles`` and reports the throughput against real time. For DCTS the scenario's
-stack is cut after its first joint-space task, which becomes an OSC posture (DCTS takes one,
-last, OSC joint task).
+for ``--lockstep-cycles`` and reports the throughput against real time. Every solver gets the
+same stack (``--stack two``, the default): the scenario's tasks up to its first joint-space task,
+which becomes an OSC posture (DCTS takes one, last, OSC joint task); for the demo scenario that is
+the tcp circle + a joint posture. ``--stack scenario`` keeps the scenario's own stack for the
+projector solvers (the demo: + IWIS posture + joint damping) and cuts it for DCTS only.
 
     .venv/bin/python tools/bench_cell.py                       # short: 20 s per realtime run
     .venv/bin/python tools/bench_cell.py --duration 600 --placements same-rt   # 10-minute runs
@@ -343,11 +345,11 @@ def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, 
 
 def write_cell(tmp: Path, scenario: Path, solver: dict[str, Any], mode: str, drv_cpu: int | None,
                ctl_cpu: int | None, spin: float, tag: str, rt: int | None = None, lead: float = 0.0,
-               controller_rt: bool = True) -> Path:
+               controller_rt: bool = True, stack: str = "two") -> Path:
     sc = yaml.safe_load(scenario.read_text(encoding="utf-8"))
     sc["robot"] = str((scenario.parent / sc["robot"]).resolve())
     sc["controller"]["solver"] = solver
-    if solver["kind"] == "dcts":
+    if solver["kind"] == "dcts" or stack == "two":
         # DCTS takes one joint-space task, the last one, and OSC only: keep the stack up to the
         # first joint-space task, made an OSC posture
         tasks = sc["controller"]["tasks"]
@@ -452,6 +454,9 @@ def main() -> int:
     ap.add_argument("--floor-seconds", type=float, default=10.0, help="seconds per ping-pong floor")
     ap.add_argument("--floors", default=",".join(FLOORS), help=f"comma-separated floors of {FLOORS}")
     ap.add_argument("--solvers", default="augmented,dcts", help="comma-separated solver kinds")
+    ap.add_argument("--stack", choices=("two", "scenario"), default="two",
+                    help="two: every solver runs the scenario's tasks up to an OSC posture; "
+                         "scenario: its own stack")
     ap.add_argument("--placements", default="none,split,same",
                     help="comma-separated: none, split, same, split-spin, same-spin, split-lead "
                          "(each with an optional -rt or -drt)")
@@ -477,7 +482,8 @@ def main() -> int:
         for solver in solvers:
             tag = f"rt_{placement}_{solver}"
             cell = write_cell(tmp, a.scenario, {"kind": solver}, "realtime", drv_cpu, ctl_cpu, spin, tag, rt,
-                              placement_lead(placement, a.lead), controller_rt=not placement.endswith("-drt"))
+                              placement_lead(placement, a.lead), controller_rt=not placement.endswith("-drt"),
+                              stack=a.stack)
             err = check_scenario(cell)
             if err:
                 results["realtime"][f"{placement}/{solver}"] = {"skipped": err[-300:]}
@@ -491,7 +497,8 @@ def main() -> int:
         drv_cpu, ctl_cpu, spin, rt = placement_cpus(placement)
         for solver in solvers:
             tag = f"ls_{placement}_{solver}"
-            cell = write_cell(tmp, a.scenario, {"kind": solver}, "lockstep", drv_cpu, ctl_cpu, spin, tag, rt)
+            cell = write_cell(tmp, a.scenario, {"kind": solver}, "lockstep", drv_cpu, ctl_cpu, spin, tag, rt,
+                              stack=a.stack)
             if check_scenario(cell):
                 results["lockstep"][f"{placement}/{solver}"] = {"skipped": True}
                 continue
