@@ -16,7 +16,8 @@ so the cycle is a fixed, short list of calls into compiled code.
   matrix-vector product gives every twist ``J q̇`` and every ``J̇ q̇`` (the classical acceleration
   of the frame origin at q̈ = 0; checked against finite differences in ``tests/model``).
   Coinciding frames (a TCP on the flange) are computed once.
-- The Cholesky factor L is computed only when a consumer reads it (`ModelSnapshot.L`).
+- The Cholesky factor L and ν = nle - g are computed only when a consumer reads them
+  (`ModelSnapshot.L`, `ModelSnapshot.nu`).
 """
 
 from __future__ import annotations
@@ -247,7 +248,6 @@ class RobotModel:
         _decompose(m, d)
         _compute_minv(m, d)
         self._M_src.take(self._sym_index, out=self._M_flat, mode="clip")
-        np.subtract(self._nle, self._g, out=self._nu)
         jobs = self._jobs
         if len(jobs) == 2:  # one block (a TCP on the flange): no comprehension frame
             (get0, fid0), (get1, fid1) = jobs

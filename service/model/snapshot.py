@@ -61,7 +61,10 @@ class ModelSnapshot:
         frames: Frame name -> `FrameState` for every frame the model was asked to track.
     """
 
-    __slots__ = ("M", "M_inv", "_L", "_L_buf", "_L_stale", "dq", "frames", "g", "nle", "nu", "q", "t")
+    __slots__ = (
+        "M", "M_inv", "_L", "_L_buf", "_L_stale", "_nu", "_nu_buf", "_nu_stale", "dq", "frames", "g",
+        "nle", "q", "t",
+    )
 
     def __init__(
         self,
@@ -76,7 +79,10 @@ class ModelSnapshot:
         frames: dict[str, FrameState],
         nle: FloatArray,
     ) -> None:
-        """Wrap the owner's buffers; ``L`` is the buffer the Cholesky factor is written to."""
+        """Wrap the owner's buffers; ``L`` and ``nu`` are the buffers ``L`` and ``ν`` are written to.
+
+        ``ν = nle - g`` is formed on the first read of `nu` after each update.
+        """
         self.t = 0.0
         self.q = _readonly(q)
         self.dq = _readonly(dq)
@@ -85,7 +91,9 @@ class ModelSnapshot:
         self._L_buf = L
         self._L = _readonly(L)
         self._L_stale = True
-        self.nu = _readonly(nu)
+        self._nu_buf = nu
+        self._nu = _readonly(nu)
+        self._nu_stale = True
         self.g = _readonly(g)
         self.nle = _readonly(nle)
         self.frames = frames
@@ -107,10 +115,23 @@ class ModelSnapshot:
             self._L_stale = False
         return self._L
 
+    @property
+    def nu(self) -> FloatArray:
+        """Coriolis and centrifugal torques ``ν = C(q, q̇) q̇ = nle - g`` [Nm], shape (nv,).
+
+        Formed from `nle` and `g` on the first read after each update (the total torque of a
+        solver needs only ``nle``).
+        """
+        if self._nu_stale:
+            np.subtract(self.nle, self.g, out=self._nu_buf)
+            self._nu_stale = False
+        return self._nu
+
     def _mark_updated(self, t: float) -> None:
         """Called by the owner after it refreshed the buffers for time ``t`` [s]."""
         self.t = t
         self._L_stale = True
+        self._nu_stale = True
 
     @property
     def nv(self) -> int:

@@ -181,6 +181,7 @@ class ProjectorSolver(Solver):
         # (written by the SJS loop), ẍ - J̇ q̇ of a task's rows.
         self._beta = np.zeros(self._rows.shape[0])
         self._joint_ok = False
+        self._joint_candidate = cfg.joint_shortcut and self.levels[-1].joint
         self.shortcut_used = False
         """True when the last `_hierarchy` call used the ``J = I`` shortcut for the last task."""
         self.sjs: SaturationLoop | None = (
@@ -346,10 +347,10 @@ class ProjectorSolver(Solver):
 
     def _check_joint_shortcut(self, snap: ModelSnapshot) -> None:
         """Per cycle: may the last level use the ``J = I`` closed form (if exact above)?"""
-        lv = self.levels[-1]
-        if not (self.config.joint_shortcut and lv.joint):
+        if not self._joint_candidate:
             self._joint_ok = False
             return
+        lv = self.levels[-1]
         M = snap.M
         if M is not self._M_seen:  # a view of the diagonal of the model's persistent buffer
             self._M_seen, self._M_diag = M, M.diagonal()
