@@ -17,9 +17,12 @@ from service.scenario.study import StudyConfig
 from service.scenario.thesis.ch4 import run_case
 from service.scenario.thesis.model_error import (
     CASES,
+    PAYLOAD,
     THESIS,
     Violations,
+    check_identified_payload,
     excess_after_start,
+    identified_payload_robot,
     load_rows,
     markdown,
     rows_from_runs,
@@ -161,3 +164,55 @@ def test_worst_by_case_and_thesis_verdict() -> None:
     assert THESIS == {"position_pct": 1.0, "orientation_deg": 2.0, "velocity_pct": 2.0}
     md = markdown("t", rows)
     assert "| b | payload_2kg |" in md and "thesis (real LBR)" in md
+
+
+def test_identified_payload_robot_matches_the_simulated_payload(tmp_path: Path) -> None:
+    """The URDF with the payload fused to the flange gives the controller's model the mass matrix and
+    gravity MuJoCo computes for the simulated robot carrying `PAYLOAD` (3 random postures)."""
+    import mujoco
+
+    from drivers.mujoco_fri.config import PayloadConfig
+    from drivers.mujoco_fri.robot import MujocoFriRobot
+    from service.config.robot import load_robot_config
+    from service.model.robot_model import RobotModel
+
+    robot_yaml = identified_payload_robot(ROOT / "configs" / "robots" / "iiwa14" / "robot.yaml",
+                                          PayloadConfig(**PAYLOAD), tmp_path)
+    model = RobotModel(load_robot_config(robot_yaml))
+    scen, robot_cfg = load_scenario(ROOT / "configs" / "scenarios" / "ch4_elbow_roof.yaml",
+                                    {"sim.payload": PAYLOAD})
+    sim = MujocoFriRobot(robot_cfg, scen.sim, seed=0)
+    m = sim.model
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(3)
+    lo, hi = np.array(robot_cfg.limits.position_min), np.array(robot_cfg.limits.position_max)
+    for _ in range(3):
+        q = rng.uniform(lo, hi)
+        d.qpos[:] = q
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(m, d)
+        M = np.zeros((m.nv, m.nv))
+        col = np.zeros(m.nv)
+        for i in range(m.nv):
+            e = np.zeros(m.nv)
+            e[i] = 1.0
+            mujoco.mj_mulM(m, d, col, e)
+            M[:, i] = col
+        snap = model.update(q, np.zeros(7), 0.0)
+        np.testing.assert_allclose(snap.M, M, atol=1e-9)
+        np.testing.assert_allclose(snap.g, d.qfrc_bias, atol=1e-9)
+    nominal = RobotModel(robot_cfg).update(q, np.zeros(7), 0.0)
+    assert abs(nominal.M[4, 4] - snap.M[4, 4]) > 1e-3  # the payload is not the nominal model
+    with pytest.raises(PhriError, match="expected a link"):
+        identified_payload_robot(ROOT / "configs" / "robots" / "iiwa14" / "robot.yaml",
+                                 PayloadConfig(body="gripper", mass=1.0), tmp_path / "bad")
+
+
+@pytest.mark.long
+def test_identified_payload_meets_the_figures(tmp_path: Path) -> None:
+    """The two runs that fail with the payload unknown meet the thesis's figures with it identified."""
+    rows = check_identified_payload(tmp_path)
+    for r in rows:
+        print(f"\n{r.scenario} identified payload: joint pos {r.joint_position_pct:.4f} %, joint vel "
+              f"{r.joint_velocity_pct:.4f} %, wall {r.wall_mm:.4f} mm, ok {r.ok}")
+        assert r.ok and all(r.meets().values())

@@ -41,6 +41,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from drivers.mujoco_fri.config import PayloadConfig
 from service.config.robot import JointLimits
 from service.config.scenario import ScenarioConfig
 from service.constraints.cartesian_wall import CartesianWallConfig
@@ -419,8 +420,96 @@ def load_rows(path: Path) -> list[Violations]:
     return rows
 
 
+PAYLOAD = {"body": "flange", "mass": 2.0, "com": [0.0, 0.0, 0.05], "inertia": [0.003, 0.003, 0.002]}
+"""The studies' unknown payload (``payload_2kg``): 2 kg at 5 cm beyond the flange."""
+
+IDENTIFIED_PAYLOAD_RUNS: tuple[tuple[str, str, dict[str, Any]], ...] = (
+    ("ch4_roof.payload_2kg", "ch4_elbow_roof.yaml", {}),
+    ("ch6_rotation_dcts.payload_2kg", "ch6_rotation.yaml", {"controller.solver": {"kind": "dcts"}}),
+)
+"""The payload runs that fail with the payload unknown, rerun by `check_identified_payload`."""
+
+
+def identified_payload_robot(robot_yaml: Path, payload: PayloadConfig, out_dir: Path) -> Path:
+    """A copy of a robot whose URDF carries ``payload`` as a fixed link: the payload identified exactly.
+
+    Both the simulated robot (its gravity compensation) and the controller's model then know it.
+    Writes ``out_dir/robot.yaml`` and the URDF beside it.
+
+    Args:
+        robot_yaml: The robot's ``robot.yaml``.
+        payload: The payload (``body``: a URDF link or a frame role of the robot).
+        out_dir: Output folder (created).
+
+    Returns:
+        The new ``robot.yaml``.
+
+    Raises:
+        PhriError: The payload's body is not a link of the URDF.
+    """
+    import xml.etree.ElementTree as ET
+
+    import yaml
+
+    from service.config.robot import load_robot_config
+
+    robot = load_robot_config(Path(robot_yaml))
+    tree = ET.parse(robot.urdf)
+    root = tree.getroot()
+    body = robot.frames.get(payload.body, payload.body)
+    if root.find(f"link[@name='{body}']") is None:
+        raise PhriError(f"payload body {payload.body!r}: expected a link of {robot.urdf.name}, "
+                        f"got none named {body!r}")
+    ixx, iyy, izz = payload.inertia[:3]
+    ixy, ixz, iyz = payload.inertia[3:] if len(payload.inertia) == 6 else (0.0, 0.0, 0.0)
+    joint = ET.SubElement(root, "joint", name="identified_payload_joint", type="fixed")
+    ET.SubElement(joint, "parent", link=body)
+    ET.SubElement(joint, "child", link="identified_payload")
+    ET.SubElement(joint, "origin", xyz=" ".join(repr(float(v)) for v in payload.com), rpy="0 0 0")
+    link = ET.SubElement(root, "link", name="identified_payload")
+    inertial = ET.SubElement(link, "inertial")
+    ET.SubElement(inertial, "origin", xyz="0 0 0", rpy="0 0 0")
+    ET.SubElement(inertial, "mass", value=repr(float(payload.mass)))
+    ET.SubElement(inertial, "inertia", ixx=repr(ixx), ixy=repr(ixy), ixz=repr(ixz), iyy=repr(iyy),
+                  iyz=repr(iyz), izz=repr(izz))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    urdf = out / f"{robot.urdf.stem}_identified_payload.urdf"
+    tree.write(urdf, encoding="unicode")
+    data = yaml.safe_load(Path(robot_yaml).read_text())
+    data["urdf"] = urdf.name
+    path = out / "robot.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def check_identified_payload(out_dir: Path) -> list[Violations]:
+    """The failing payload runs (`IDENTIFIED_PAYLOAD_RUNS`) with the payload identified exactly.
+
+    Not part of the studies: what an identified payload would give. Each run is the study's
+    ``payload_2kg`` run with the robot of `identified_payload_robot` (the payload in the URDF of
+    both the simulation and the controller, so no ``sim.payload``).
+    """
+    from service.config.scenario import load_scenario
+    from service.scenario.runner import run_scenario
+
+    root = Path(__file__).resolve().parents[3] / "configs"
+    robot_yaml = identified_payload_robot(root / "robots" / "iiwa14" / "robot.yaml",
+                                          PayloadConfig(**PAYLOAD), Path(out_dir) / "robot")
+    rows = []
+    for label, scenario, overrides in IDENTIFIED_PAYLOAD_RUNS:
+        cfg, robot = load_scenario(root / "scenarios" / scenario, {"robot": str(robot_yaml), **overrides})
+        result = run_scenario(cfg, robot, Path(out_dir) / label, progress=False, figures=False)
+        with np.load(result.series_path, allow_pickle=False) as data:
+            q = np.array(data["truth/q"])
+        rows.append(violations(label, cfg, result.report, q=q, hardware=robot.limits))
+    return rows
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m service.scenario.thesis.model_error OUT NAME SOURCE...``: one combined table.
+
+    ``... --identified-payload OUT_DIR`` runs `check_identified_payload` and prints its table.
 
     Each SOURCE is a table ``<study>.json`` written by `write_table`, or ``STUDY.yaml:RUNS_DIR``:
     the study's finished runs in ``RUNS_DIR`` evaluated afresh (`rows_from_runs`).
@@ -428,6 +517,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     import sys
 
     args = list(sys.argv[1:] if argv is None else argv)
+    if len(args) == 2 and args[0] == "--identified-payload":
+        print(markdown("identified payload", check_identified_payload(Path(args[1]))))
+        return 0
     if len(args) < 3:
         print("usage: python -m service.scenario.thesis.model_error OUT_DIR NAME "
               "(STUDY.json | STUDY.yaml:RUNS_DIR)...", file=sys.stderr)
