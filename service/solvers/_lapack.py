@@ -25,6 +25,11 @@ def _public_inv(A: FloatArray) -> FloatArray:
         return np.full(A.shape, np.nan)
 
 
+def _public_inv_into(A: FloatArray, out: FloatArray) -> FloatArray:
+    np.copyto(out, _public_inv(A))
+    return out
+
+
 def _public_eigh(A: FloatArray) -> tuple[FloatArray, FloatArray]:
     w, U = np.linalg.eigh(A)
     return w, U
@@ -36,6 +41,8 @@ def _public_solve(A: FloatArray, b: FloatArray) -> FloatArray:
 
 inv: Callable[[FloatArray], FloatArray] = _public_inv
 """Inverse of a square matrix; NaN where it is singular."""
+inv_into: Callable[[FloatArray, FloatArray], FloatArray] = _public_inv_into
+"""`inv` written into ``out`` (same shape, C-contiguous float64); returns ``out``."""
 eigh: Eigh = _public_eigh
 """Eigenvalues (ascending) and eigenvectors of a symmetric matrix (lower triangle read)."""
 solve: Callable[[FloatArray, FloatArray], FloatArray] = _public_solve
@@ -49,6 +56,11 @@ try:  # pragma: no branch - depends on the numpy build
     def _fast_inv(A: FloatArray) -> FloatArray:
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             out: FloatArray = _ul.inv(A, signature="d->d")
+        return out
+
+    def _fast_inv_into(A: FloatArray, out: FloatArray) -> FloatArray:
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            _ul.inv(A, out=out, signature="d->d")
         return out
 
     def _fast_eigh(A: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -68,7 +80,9 @@ try:  # pragma: no branch - depends on the numpy build
         and np.all(np.diff(_w) > 0)
         and np.allclose(_A @ _fast_solve(_A, _b), _b, atol=1e-12)
         and np.all(np.isnan(_fast_inv(np.zeros((2, 2)))))
+        and np.allclose(_fast_inv_into(_A, np.zeros((3, 3))) @ _A, np.eye(3), atol=1e-12)
+        and np.all(np.isnan(_fast_inv_into(np.zeros((2, 2)), np.zeros((2, 2)))))
     ):
-        inv, eigh, solve, FAST = _fast_inv, _fast_eigh, _fast_solve, True
+        inv, inv_into, eigh, solve, FAST = _fast_inv, _fast_inv_into, _fast_eigh, _fast_solve, True
 except (ImportError, AttributeError, TypeError, ValueError):  # pragma: no cover
     pass

@@ -147,7 +147,7 @@ class SmoothInverse:
 
         Args:
             A: Symmetric positive semi-definite matrix, shape (m, m) with m <= k.
-            out: Output buffer, shape (m, m).
+            out: Output buffer, shape (m, m), not sharing memory with ``A``.
             slot: Call site (0 or 1) whose last outcome predicts whether the fast path is
                 worth trying (a hierarchy alternates between calls without and with a
                 saturation task above, whose matrices differ).
@@ -157,14 +157,13 @@ class SmoothInverse:
         """
         smin, smax = self.sigma_min, self.sigma_max
         if self._hint[slot]:  # the last matrix of this slot was regular: try the fast path
-            Ai = _lapack.inv(A)
-            fro2 = float(np.vdot(Ai, Ai))
+            _lapack.inv_into(A, out)  # overwritten below if the matrix is not regular
+            fro2 = float(np.vdot(out, out))
             if fro2 * smax * smax <= 1.0:  # False for NaN (singular) too
                 self.regular = self.clean = True
                 self.kept = A.shape[0]
                 self.vectors = None
                 self.min_eig = 1.0 / math.sqrt(fro2)
-                np.copyto(out, Ai)
                 return out
         m = A.shape[0]
         sig, U = _lapack.eigh(A)
