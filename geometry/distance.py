@@ -1,15 +1,23 @@
 """Minimum distances and nearest points of a robot cell's collision shapes (python-fcl).
 
 A `CollisionScene` holds every robot's link capsules (placed at the robot's base in the cell) and
-the static obstacles, and a fixed list of pairs. Its FCL objects are built once; each cycle
-`CollisionScene.update` takes one `ModelSnapshot` per robot, moves the capsules, and computes:
+the static obstacles, and a fixed list of pairs. Its FCL objects are built once. Each cycle the
+robots are placed, either from their joint states (the geometry process:
+`CollisionScene.attach_model` once, then per cycle `CollisionScene.set_joint_state` of every robot
+and `CollisionScene.compute`) or from one `ModelSnapshot` per robot (`CollisionScene.update`, the
+in-process sources), and then:
 
-1. **Placement**: capsule segment ends ``p_w = p_b + R_b (p + R a)`` for all capsules of a robot
-   in a few array operations (base ``(R_b, p_b)``, link frame ``(R, p)`` of the snapshot).
-2. **Broad phase** (``broad_phase: true``): a lower bound of every pair's distance from bounding
-   spheres (centre: segment midpoint or box centre; radius: half length + radius, or the half
-   diagonal), ``‖c_i - c_j‖ - r_i - r_j``. Pairs whose bound exceeds ``cutoff`` are out of range
-   and cost nothing more; only the capsules of the remaining pairs get their FCL transform.
+1. **Placement**: every capsule is fixed to a frame with pose ``(R, p)`` in the cell; its segment
+   ends are ``p + R a`` for all capsules at once. Joint states: one
+   ``pinocchio.forwardKinematics`` call per robot gives all joint poses (`LinkKinematics`, the
+   base folded into the model, read through views of pinocchio's buffers), and the capsule ends
+   are stored in their joint frames. Snapshots: the link frames' poses and the base.
+2. **Broad phase** (``broad_phase: true``): every pair's bounding spheres (centre: segment
+   midpoint or box centre; radius: half length + radius), ``‖c_i - c_j‖² <= (cutoff + r_i +
+   r_j)²`` for all pairs in three array operations (the differences as one product with the
+   pairs' incidence matrix); capsule-box pairs: the capsule centre's distance to the box within
+   ``cutoff`` plus its bounding radius. Pairs out of range cost nothing more; only the capsules
+   of the remaining pairs get their FCL transform.
 3. **Narrow phase** (``narrow_phase``): capsule-capsule and capsule-sphere pairs (a sphere is a
    capsule of length 0). ``fcl``: ``fcl.distance`` per pair, whose capsule-capsule routine is exact
    and signed. ``batch``: the same exact solution for all near pairs at once in a few array
@@ -21,6 +29,8 @@ the static obstacles, and a fixed list of pairs. Its FCL objects are built once;
    python-fcl 0.7 runs GJK/EPA for them, measured here off by up to 2e-5 m in distance, 1.5 mm in
    the nearest points and 5 cm in penetration depth on random poses; they use the exact
    segment-box minimisation of `service.constraints.analytic_obstacles` instead.
+4. **Rows** (`CollisionScene.write_rows`): only the rows in range are filled, and only for them
+   the obstacle point's velocity is computed.
 
 The broad phase never changes a result: a pair farther than ``cutoff`` is out of range (``None``)
 with or without it.
@@ -31,9 +41,11 @@ the obstacle and ``x_o`` the obstacle's surface point inside the robot, so ``x_o
 from the obstacle into the robot (the obstacle constraint flips it, `CriticalPoint`). Crossing
 segment axes (distance ``-r_1 - r_2``) have no defined direction; FCL then picks one.
 
-**Obstacle point velocity.** On another robot (or the robot itself, self-collision): the twist of
-the link frame from that robot's snapshot (``J q̇``, LOCAL_WORLD_ALIGNED), ``v = v_o + ω × r`` with
-``r`` from the frame origin to the point. Moving obstacles without encoders: finite differences
+**Obstacle point velocity.** On another robot (or the robot itself, self-collision): the twist
+``[v_o; ω]`` of the frame the obstacle's shape is fixed to (joint states: pinocchio's joint
+velocity ``data.v`` in the joint frame; snapshots: the link frame's ``J q̇``), ``v = v_o + ω × r``
+in the cell axes with ``r`` from the frame origin to the point: the other robot's point Jacobian
+times its joint velocities. Moving obstacles without encoders: finite differences
 of the poses given to `CollisionScene.set_obstacle_pose`. Fixed obstacles: zero.
 
 **Frames.** Critical points of a robot are returned in that robot's base frame (the frame of its
@@ -53,6 +65,7 @@ import numpy as np
 import pinocchio as pin
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
+from geometry.kinematics import LinkKinematics
 from geometry.shapes import (
     LinkCapsule,
     ObstacleShape,
@@ -71,20 +84,22 @@ from service.model.snapshot import FloatArray, ModelSnapshot
 def _axis_quaternions(ends: FloatArray, out: FloatArray) -> None:
     """Unit quaternions ``(w, x, y, z)`` turning z onto each segment's axis (FCL's capsule axis).
 
+    Half-way between z and the axis ``a``: ``q ∝ (‖a‖ + a_z, -a_y, a_x, 0)`` (``q ∝ (1 + z·u, z × u)``
+    scaled by ``‖a‖``); ``a`` along -z turns about x; a point segment keeps the identity.
+
     Args:
-        ends: Segment ends, shape (n, 2, 3); a point segment keeps the identity.
+        ends: Segment ends, shape (n, 2, 3).
         out: Quaternions, shape (n, 4), written in place.
     """
     axis = ends[:, 1] - ends[:, 0]
     length = np.sqrt(np.einsum("ij,ij->i", axis, axis))
-    u = axis / np.where(length > 0.0, length, 1.0)[:, None]
-    u[length <= 0.0] = (0.0, 0.0, 1.0)
-    # Half-way between z and u: q ∝ (1 + z·u, z × u); u = -z turns about x.
-    out[:, 0] = 1.0 + u[:, 2]
-    out[:, 1] = -u[:, 1]
-    out[:, 2] = u[:, 0]
+    np.add(length, axis[:, 2], out=out[:, 0])
+    np.negative(axis[:, 1], out=out[:, 1])
+    out[:, 2] = axis[:, 0]
     out[:, 3] = 0.0
-    out[out[:, 0] < 1e-9] = (0.0, 1.0, 0.0, 0.0)
+    bad = out[:, 0] <= 1e-9 * length
+    if bad.any():
+        out[bad] = np.where((length[bad] > 0.0)[:, None], (0.0, 1.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
     out /= np.sqrt(np.einsum("ij,ij->i", out, out))[:, None]
 
 
@@ -180,6 +195,15 @@ class _Robot:
     row_pair: Any = None
     row_swapped: Any = None
     row_obstacle: Any = None
+    kin: LinkKinematics | None = None  # joint-state path (`CollisionScene.attach_model`)
+    cap_joint: Any = None  # (ncap,) parent joint of each capsule's link (joint-state path)
+    ends_joint: FloatArray | None = None  # (ncap, 2, 3) ends in joint frames (base folded in)
+    source: str = ""  # "snapshot" or "joints": which ends `_ends_src` holds
+
+
+_CROSS_A = np.array([[1, 2, 0], [2, 0, 1]])
+_CROSS_B = np.array([[2, 0, 1], [1, 2, 0]])
+"""``(a × b)_i = a_{A0,i} b_{B0,i} - a_{A1,i} b_{B1,i}``: index pairs of the cross product."""
 
 
 class _RowWork:
@@ -188,12 +212,8 @@ class _RowWork:
     def __init__(self, swapped: Any) -> None:
         m = len(swapped)
         self.shape_out = (m, 12)
-        self.sw = np.asarray(swapped, dtype=bool)[:, None]
         self.ok = np.zeros(m, dtype=bool)
-        self.p = np.zeros((m, 2, 3))
-        self.tw = np.zeros((m, 6))
-        self.r = np.zeros((m, 3))
-        self.c = np.zeros((m, 3))
+        self.ends = np.zeros((m, 2), dtype=np.intp)  # rows of the flat (2 npair, 3) pair points
 
 
 @dataclass(slots=True)
@@ -256,10 +276,13 @@ class CollisionScene:
         self._obs_p = np.array([s.p for s in self._statics]).reshape(-1, 3)
         self._obs_v = np.zeros((len(self._statics), 6))
         self._obs_t = np.full(len(self._statics), -math.inf)
-        # Per object, cell frame: twist [v_o; ω] of the frame it is fixed to, that frame's origin,
-        # and the time of its state (inf: fixed obstacle).
-        self._twist = np.zeros((n_obj, 6))
-        self._origin = np.zeros((n_obj, 3))
+        # Per object: pose (R, p) in the cell frame of the frame it is fixed to (a link or joint
+        # frame, the obstacle's frame), that frame's twist [v_o; ω] in its own axes, its ends in
+        # that frame, and the time of its state (inf: fixed obstacle).
+        self._obj_R = np.tile(np.eye(3), (n_obj, 1, 1))
+        self._obj_p = np.zeros((n_obj, 3))
+        self._obj_L = np.zeros((n_obj, 6))
+        self._ends_src = np.zeros((self._ncap, 2, 3))
         self._time = np.full(n_obj, math.inf)
         self._fcl: list[fcl.CollisionObject | None] = []
         for _, c in caps:
@@ -289,15 +312,27 @@ class CollisionScene:
             rob.row_obstacle = np.array([r.obstacle for r in rob_rows], dtype=np.intp)
             rob.link_v = np.zeros((len(rob.links), 6))
         self._rowbuf = {rob.name: _RowWork(rob.row_swapped) for rob in self._robots}
+        for rob in self._robots:
+            sw, g2 = rob.row_swapped.astype(np.intp), 2 * rob.row_pair
+            self._rowbuf[rob.name].ends[:] = np.stack([g2 + sw, g2 + 1 - sw], axis=1)
         self._pair_cap = ~self._pair_box
         self._pair_list = list(zip(self._pi.tolist(), self._pj.tolist(), self._pair_box.tolist(),
                                    strict=True))
         self._cap_near = np.zeros(npair, dtype=bool)
+        # broad phase: pair incidence (+1 at i, -1 at j), squared reach (cutoff + r_i + r_j)²
+        self._incidence = np.zeros((npair, n_obj))
+        self._incidence[np.arange(npair), self._pi] = 1.0
+        self._incidence[np.arange(npair), self._pj] = -1.0
+        self._reach2 = (self.cutoff + self._bound[self._pi] + self._bound[self._pj]) ** 2
+        self._gap = np.zeros((npair, 3))
+        self._sq = np.zeros(npair)
         bi = np.flatnonzero(self._pair_box)
         self._box_g = bi
         self._box_i = self._pi[bi]
         self._box_j = self._pj[bi] - self._ncap
         self._box_h = np.array([self._statics[j].half_extents for j in self._box_j]).reshape(-1, 3)
+        self._box_reach2 = (self.cutoff + self._bound[self._box_i]) ** 2
+        self._reach2[bi] = math.inf
         self._request = fcl.DistanceRequest(enable_nearest_points=True)
         self._result = fcl.DistanceResult()
         self._states: dict[str, ModelSnapshot] = {}
@@ -357,8 +392,10 @@ class CollisionScene:
         self._ends[i, 0] = p + R @ s.a
         self._ends[i, 1] = p + R @ s.b
         self._centre[i] = 0.5 * (self._ends[i, 0] + self._ends[i, 1])
-        self._twist[i] = self._obs_v[j]
-        self._origin[i] = p
+        self._obj_R[i] = R
+        self._obj_p[i] = p
+        self._obj_L[i, :3] = self._obs_v[j, :3] @ R
+        self._obj_L[i, 3:] = self._obs_v[j, 3:] @ R
         self._time[i] = self._obs_t[j] if self._obs_t[j] > -math.inf else math.inf
         obj = self._fcl[i]
         if obj is not None:
@@ -436,6 +473,62 @@ class CollisionScene:
         self._place_static(j)
 
     # ---------------------------------------------------------------- per cycle
+    def attach_model(self, robot: str, model: pin.Model) -> None:
+        """Give ``robot`` its pinocchio model for the joint-state path (`set_joint_state`).
+
+        The scene keeps its own copy (`LinkKinematics`, the base placement folded in) and maps
+        every capsule to the parent joint of its link.
+
+        Args:
+            robot: Robot name.
+            model: The robot's pinocchio model (the joints its states carry).
+
+        Raises:
+            PhriError: If the robot is unknown.
+            ModelError: If a capsule's link is not a frame of the model.
+        """
+        rob = self._robot(robot)
+        kin = LinkKinematics(model, rob.R, rob.p)
+        n = len(rob.cap_link)
+        cap_joint = np.zeros(n, dtype=np.intp)
+        ends = np.zeros((n, 2, 3))
+        for ci in range(n):
+            j, R_jf, p_jf = kin.joint_of_frame(rob.links[int(rob.cap_link[ci])])
+            cap_joint[ci] = j
+            ends[ci] = rob.ends_local[ci] @ R_jf.T + p_jf
+            if j == 0:  # fixed to the universe: oMi[0] is the identity, the base goes into the ends
+                ends[ci] = ends[ci] @ rob.R.T + rob.p
+        rob.kin, rob.cap_joint, rob.ends_joint = kin, cap_joint, ends
+        rob.source = ""
+
+    def set_joint_state(self, robot: str, q: FloatArray, dq: FloatArray, t: float) -> None:
+        """Place ``robot``'s capsules at ``(q, q̇)`` (one forward-kinematics call) for `compute`.
+
+        Args:
+            robot: Robot name (with a model from `attach_model`).
+            q: Joint positions [rad], shape (nq,).
+            dq: Joint velocities [rad/s], shape (nv,).
+            t: Time of the state [s].
+
+        Raises:
+            PhriError: If the robot is unknown or has no model attached.
+        """
+        rob = self._robot(robot)
+        kin = rob.kin
+        if kin is None or rob.ends_joint is None:
+            raise PhriError(f"robot {robot!r}: no model attached (CollisionScene.attach_model)")
+        kin.update(q, dq)
+        sl = slice(rob.first, rob.first + len(rob.cap_link))
+        if rob.source != "joints":
+            self._ends_src[sl] = rob.ends_joint
+            rob.source = "joints"
+        cj = rob.cap_joint
+        kin.R.take(cj, axis=0, out=self._obj_R[sl])
+        kin.p.take(cj, axis=0, out=self._obj_p[sl])
+        kin.v_local.take(cj, axis=0, out=self._obj_L[sl])
+        self._time[sl] = t
+        rob.t = t
+
     def update(self, states: Mapping[str, ModelSnapshot]) -> None:
         """Place every robot at its snapshot and compute the distances of all pairs in range.
 
@@ -445,7 +538,6 @@ class CollisionScene:
         Raises:
             PhriError: If a robot's snapshot is missing or lacks a frame.
         """
-        ends, centre = self._ends, self._centre
         for rob in self._robots:
             snap = states.get(rob.name)
             if snap is None:
@@ -462,36 +554,52 @@ class CollisionScene:
                 rob.link_v[li] = f.v
             n = len(rob.cap_link)
             sl = slice(rob.first, rob.first + n)
-            seg = ends[sl]
+            if rob.source != "snapshot":
+                self._ends_src[sl] = rob.ends_local
+                rob.source = "snapshot"
             cl = rob.cap_link
-            np.matmul(rob.link_R[cl][:, None], rob.ends_local[..., None], out=seg[..., None])
-            seg += rob.link_p[cl][:, None]
-            tw = self._twist[sl]
-            np.take(rob.link_v, cl, axis=0, out=tw)
-            np.take(rob.link_p, cl, axis=0, out=self._origin[sl])
+            R, p, L = self._obj_R[sl], self._obj_p[sl], self._obj_L[sl]
+            np.take(rob.link_R, cl, axis=0, out=R)
+            np.take(rob.link_p, cl, axis=0, out=p)
             if not rob.identity_base:
-                seg[...] = seg @ rob.R.T + rob.p
-                tw[:, :3] = tw[:, :3] @ rob.R.T
-                tw[:, 3:] = tw[:, 3:] @ rob.R.T
-                self._origin[sl] = self._origin[sl] @ rob.R.T + rob.p
+                np.matmul(rob.R, R, out=R)
+                p[...] = p @ rob.R.T + rob.p
+            # the link twist (base axes) in the link's own axes: ω_link = R_linkᵀ R_b ω_b etc.
+            tw = rob.link_v[cl].reshape(n, 2, 3)
+            if not rob.identity_base:
+                tw = tw @ rob.R.T
+            np.matmul(tw, R, out=L.reshape(n, 2, 3))
             self._time[sl] = snap.t
+        self.compute()
+
+    def compute(self) -> None:
+        """Distances of all pairs in range at the robots' current placements.
+
+        Called by `update`; after `set_joint_state` of every robot, call it directly.
+        """
+        ends, centre = self._ends, self._centre
         nc = self._ncap
-        np.add(ends[:nc, 0], ends[:nc, 1], out=centre[:nc])
-        centre[:nc] *= 0.5
-        pi, pj = self._pi, self._pj
+        np.matmul(self._ends_src, self._obj_R[:nc].transpose(0, 2, 1), out=ends[:nc])
+        ends[:nc] += self._obj_p[:nc, None]
+        np.add(ends[:, 0], ends[:, 1], out=centre)
+        centre *= 0.5
         near = self._near
         if self.broad_phase:
-            gap = centre[pi] - centre[pj]
-            lb = np.sqrt(np.einsum("ij,ij->i", gap, gap)) - self._bound[pi] - self._bound[pj]
+            # ‖c_i - c_j‖² <= (cutoff + r_i + r_j)²: the pair differences as one product with the
+            # pairs' incidence matrix (+1 at i, -1 at j)
+            gap, sq = self._gap, self._sq
+            np.matmul(self._incidence, centre, out=gap)
+            np.einsum("ij,ij->i", gap, gap, out=sq)
+            np.less_equal(sq, self._reach2, out=near)
             if self._box_g.size:
-                # Capsule-box: distance of the capsule's centre to the box, minus its bounding radius.
+                # capsule-box: distance of the capsule's centre to the box within cutoff + its radius
                 j = self._box_j
                 local = np.einsum("ki,kij->kj", centre[self._box_i] - self._obs_p[j], self._obs_R[j])
                 out = np.maximum(np.abs(local) - self._box_h, 0.0)
-                lb[self._box_g] = np.sqrt(np.einsum("ij,ij->i", out, out)) - self._bound[self._box_i]
-            np.less_equal(lb, self.cutoff, out=near)
+                near[self._box_g] = np.einsum("ij,ij->i", out, out) <= self._box_reach2
         else:
             near[:] = True
+        pi, pj = self._pi, self._pj
         dist, pts = self._dist, self._pts
         if self.batch:
             np.logical_and(near, self._pair_cap, out=self._cap_near)
@@ -504,13 +612,15 @@ class CollisionScene:
             np.less_equal(dist, self.cutoff, out=self._valid)
             self._valid &= near
             return
-        self._place_capsules(near)
+        sel = near.nonzero()[0]
+        if sel.size:
+            self._place_capsules(sel)
         fcl_objs = self._fcl
         req, res = self._request, self._result
         big = 1.7976931348623157e308
         distance = fcl.distance
         pairs = self._pair_list
-        for g in np.flatnonzero(near).tolist():
+        for g in sel.tolist():
             i, k, is_box = pairs[g]
             if is_box:
                 dist[g] = self._capsule_box(i, k, pts[g])
@@ -563,14 +673,13 @@ class CollisionScene:
         self._pts[sel, 0] = c1 + r1[:, None] * u
         self._pts[sel, 1] = c2 - r2[:, None] * u
 
-    def _place_capsules(self, near: Any) -> None:
-        """Set the FCL transforms of the robot capsules used by the near pairs."""
+    def _place_capsules(self, sel: Any) -> None:
+        """Set the FCL transforms of the robot capsules used by the pairs ``sel``."""
         touch = self._touch
         touch[:] = False
-        touch[self._pi[near]] = True
-        touch[self._pj[near]] = True
-        nc = self._ncap
-        idx = np.flatnonzero(touch[:nc])
+        touch[self._pi[sel]] = True
+        touch[self._pj[sel]] = True
+        idx = touch[: self._ncap].nonzero()[0]
         if idx.size == 0:
             return
         q = self._quat[: idx.size]
@@ -619,8 +728,9 @@ class CollisionScene:
 
         Row layout (`geometry.messages`): valid (1/0), distance [m], timestamp [s] (the oldest of
         the two states used), robot point (3) [m], obstacle point (3) [m], obstacle point velocity
-        (3) [m/s]; rows out of range are all zero. Vectorised over the rows (no Python per row):
-        the per-cycle path of the geometry process.
+        (3) [m/s]; rows out of range are all zero. Vectorised over the rows in range (no Python
+        per row; the obstacle point velocity only for them): the per-cycle path of the geometry
+        process.
 
         Args:
             robot: Robot name.
@@ -632,37 +742,34 @@ class CollisionScene:
         rob = self._robot(robot)
         w = self._rowbuf[rob.name]
         check_shape(f"rows of {robot}", out, w.shape_out)
-        g, o = rob.row_pair, rob.row_obstacle
-        np.take(self._valid, g, out=w.ok)
-        np.take(self._pts, g, axis=0, out=w.p)
-        x_r, x_o, v = out[:, 3:6], out[:, 6:9], out[:, 9:12]
-        # robot side: point 0 unless the robot's capsule is the pair's second object
-        np.copyto(x_r, w.p[:, 0])
-        np.copyto(x_r, w.p[:, 1], where=w.sw)
-        np.copyto(x_o, w.p[:, 1])
-        np.copyto(x_o, w.p[:, 0], where=w.sw)
-        np.take(self._twist, o, axis=0, out=w.tw)
-        np.take(self._origin, o, axis=0, out=w.r)
-        np.subtract(x_o, w.r, out=w.r)
-        om, r = w.tw[:, 3:], w.r  # v = v_o + ω × r
-        np.copyto(v, w.tw[:, :3])
-        v[:, 0] += om[:, 1] * r[:, 2] - om[:, 2] * r[:, 1]
-        v[:, 1] += om[:, 2] * r[:, 0] - om[:, 0] * r[:, 2]
-        v[:, 2] += om[:, 0] * r[:, 1] - om[:, 1] * r[:, 0]
+        out.fill(0.0)
+        g = rob.row_pair
+        self._valid.take(g, out=w.ok)
+        idx = w.ok.nonzero()[0]
+        if idx.size == 0:
+            return out
+        k = idx.size
+        o = rob.row_obstacle[idx]
+        block = np.empty((k, 12))
+        block[:, 0] = 1.0
+        block[:, 1] = self._dist[g[idx]]
+        np.minimum(self._time[o], rob.t, out=block[:, 2])
+        # robot point, obstacle point: rows 2 g + swapped and 2 g + 1 - swapped of the pair points
+        pts = block[:, 3:9]
+        pts[...] = self._pts.reshape(-1, 3)[w.ends[idx]].reshape(k, 6)
+        x_o, v = block[:, 6:9], block[:, 9:12]
+        # obstacle point velocity v = v_o + ω × r, only for the published rows (cell axes)
+        tw = np.matmul(self._obj_L[o].reshape(k, 2, 3), self._obj_R[o].transpose(0, 2, 1))
+        r = x_o - self._obj_p[o]
+        cr = tw[:, 1][:, _CROSS_A] * r[:, _CROSS_B]
+        np.add(tw[:, 0], cr[:, 0], out=v)
+        v -= cr[:, 1]
         if not rob.identity_base:
-            x_r -= rob.p
-            np.matmul(x_r, rob.R, out=w.c)
-            x_r[...] = w.c
-            x_o -= rob.p
-            np.matmul(x_o, rob.R, out=w.c)
-            x_o[...] = w.c
-            np.matmul(v, rob.R, out=w.c)
-            v[...] = w.c
-        np.take(self._time, o, out=out[:, 2])
-        np.minimum(out[:, 2], rob.t, out=out[:, 2])
-        np.take(self._dist, g, out=out[:, 1])
-        out[:, 0] = w.ok
-        out[~w.ok] = 0.0
+            xs = pts.reshape(k, 2, 3)
+            xs -= rob.p
+            xs[...] = xs @ rob.R
+            v[...] = v @ rob.R
+        out[idx] = block
         return out
 
     def critical_points(self, robot: str) -> list[CriticalPoint | None]:

@@ -7,7 +7,7 @@ publication [ns])::
 
     size  field
     4     m, number of rows (pairs of the robot, in `CollisionScene.pair_names` order)
-    4     flags (reserved, 0)
+    4     flags: bit 0 `UNPAIRED` (no rows computed: the robots' states are out of step)
     8     geometry cycle counter
     8     t_state: robot time of the robot's state used [s]
     8     compute time of the geometry cycle [µs]
@@ -16,8 +16,14 @@ publication [ns])::
     12·8·m per row: valid (1/0), distance [m], timestamp [s, robot time], robot point (3) [m],
           obstacle point (3) [m], obstacle point velocity (3) [m/s]; points in the robot's base frame
 
-Rows out of range have ``valid = 0`` (their other values are 0). Decode validates length, type,
-the row count, ``valid ∈ {0, 1}`` and finiteness, like every message of the project.
+Rows out of range have ``valid = 0`` (their other values are 0). A message flagged `UNPAIRED`
+answers a robot's state without critical points (every row 0): in lockstep, the other robots'
+newest states are of other robot times (the cell ran on while the geometry process was down), so
+no rows may be computed from them; the controller takes it as no new data (its obstacle rows
+keep their conservative hold), and its lockstep wait for the state's counter ends.
+
+Decode validates length, type, the row count, ``valid ∈ {0, 1}``, the flags and finiteness, like
+every message of the project.
 """
 
 from __future__ import annotations
@@ -32,6 +38,8 @@ from service.constraints.critical_point import CriticalPoint
 from service.model.snapshot import FloatArray
 
 _FIXED = struct.Struct("<IIQddII")
+UNPAIRED = 1
+"""Flag: no critical points in this message (the robots' newest states are out of step)."""
 ROW_FIELDS = 12
 """Float64 values per row."""
 
@@ -55,6 +63,7 @@ class CriticalPointsMessage:
         near: Pairs that passed the broad phase.
         rejected: States the geometry process rejected so far.
         rows: Row values, shape (m, 12) (see the module docstring).
+        flags: Flags (`UNPAIRED`).
     """
 
     robot_id: int
@@ -66,6 +75,12 @@ class CriticalPointsMessage:
     near: int
     rejected: int
     rows: FloatArray
+    flags: int = 0
+
+    @property
+    def unpaired(self) -> bool:
+        """True if the message carries no critical points (states out of step)."""
+        return bool(self.flags & UNPAIRED)
 
     @property
     def m(self) -> int:
@@ -121,13 +136,17 @@ class CriticalPointsEncoder:
 
 
     def finish(self, *, seq: int, stamp_ns: int, cycle: int, t_state: float, time_shift: float,
-               compute_us: float, near: int, rejected: int) -> bytes:
+               compute_us: float, near: int, rejected: int, flags: int = 0) -> bytes:
         """Encode the rows already written into `rows` (e.g. by `CollisionScene.write_rows`).
 
-        ``time_shift`` [s] is added to the timestamps of the valid rows.
+        ``time_shift`` [s] is added to the timestamps of the valid rows. With ``flags``
+        `UNPAIRED` the rows are cleared first.
         """
         pack_header(self.buf, MessageType.CRITICAL_POINTS, self.robot_id, 0, seq, stamp_ns)
-        _FIXED.pack_into(self.buf, HEADER_SIZE, self.m, 0, cycle, t_state, compute_us, near, rejected)
+        _FIXED.pack_into(self.buf, HEADER_SIZE, self.m, flags, cycle, t_state, compute_us, near, rejected)
+        if flags & UNPAIRED:
+            self.rows.fill(0.0)
+            return bytes(self.buf)
         if time_shift != 0.0 and self.m:
             ts = self.rows[:, 2]
             np.add(ts, time_shift * self.rows[:, 0], out=ts)
@@ -150,7 +169,9 @@ def decode_critical_points(data: bytes | bytearray | memoryview, *, m: int | Non
     rid, _n, seq, stamp = read_header(data, MessageType.CRITICAL_POINTS, n=0, robot_id=robot_id, min_n=0)
     if len(data) < HEADER_SIZE + _FIXED.size:
         raise DecodeError("truncated", f"{len(data)} bytes, fixed part needs {HEADER_SIZE + _FIXED.size}")
-    rows_n, _flags, cycle, t_state, compute_us, near, rejected = _FIXED.unpack_from(data, HEADER_SIZE)
+    rows_n, flags, cycle, t_state, compute_us, near, rejected = _FIXED.unpack_from(data, HEADER_SIZE)
+    if flags & ~UNPAIRED:
+        raise DecodeError("bad_value", f"unknown flags {flags:#x}")
     if m is not None and rows_n != m:
         raise DecodeError("bad_dimension", f"expected {m} rows, got {rows_n}")
     if len(data) != critical_points_size(rows_n):
@@ -165,4 +186,4 @@ def decode_critical_points(data: bytes | bytearray | memoryview, *, m: int | Non
     if not np.all((valid == 0.0) | (valid == 1.0)):
         raise DecodeError("bad_value", "row validity must be 0 or 1")
     return CriticalPointsMessage(rid, seq, stamp, cycle, t_state, compute_us, near, rejected,
-                                 rows.astype(np.float64))
+                                 rows.astype(np.float64), flags)

@@ -3,7 +3,8 @@
 ``phri geometry <cell.yaml>`` subscribes to ``<cell>/<robot>/fri/state`` of every robot of the
 cell's collision scene (`GeometryConfig.scene`), estimates each robot's joint velocity from its
 measured positions (filtered differences, as the controller; FRI gives no velocity), places the
-link capsules with the robot's `RobotModel`, runs the `CollisionScene` and publishes, per robot,
+link capsules from one forward-kinematics call per robot (`CollisionScene.set_joint_state`),
+runs the `CollisionScene` and publishes, per robot,
 the critical points of its pairs on ``<cell>/<robot>/geometry/critical_points``
 (`geometry.messages`), with the sequence counter and robot time of that robot's state.
 
@@ -16,7 +17,11 @@ Timing:
   start-up, or robots that ran on while the geometry process was down) are brought level: a
   cycle needs new states only of the robots *behind* (robot time within half a period of the
   oldest) and answers only those; a robot ahead gets no message (its controller waits, then
-  steps on old data, which holds its rows) until the others have caught up.
+  steps on old data, which holds its rows) until the others have caught up. While robots are out
+  of step (robot times more than half a period apart) no critical points are computed from
+  their states: the robots behind get an `UNPAIRED` message (their controllers' lockstep wait
+  ends, their obstacle rows stay on the conservative hold and brake), so the first points after
+  an outage are again of both robots' states at one robot time.
 - ``realtime``: cycles at ``rate_hz`` on the newest states. The other robots' states are
   placed on the controlled robot's clock by their arrival times: a row's timestamp is the robot
   time of the oldest state it used.
@@ -40,7 +45,7 @@ import numpy as np
 
 from drivers.fri.wire import DecodeError, DecodeStats, decode_monitoring
 from geometry.distance import CollisionScene, SceneConfig
-from geometry.messages import CriticalPointsEncoder
+from geometry.messages import UNPAIRED, CriticalPointsEncoder
 from service.bus.keys import cell_process
 from service.bus.presence import Presence
 from service.bus.session import close_session, open_session, undeclare
@@ -113,20 +118,24 @@ class GeometryNode:
         self.stats = DecodeStats()
         self.compute = TimingLog(keep_all=compute_log is not None)
         self.stages = {k: TimingLog() for k in ("kinematics", "scene", "rows")}
-        """Compute time of the cycle's stages [µs]: robot models, `CollisionScene.update`, rows."""
+        """Compute time of the cycle's stages [µs]: forward kinematics of every robot
+        (`CollisionScene.set_joint_state`), `CollisionScene.compute`, rows."""
         self.robots: dict[str, _RobotState] = {}
         for name in self.scene.robots:
             setup = load_robot_setup(cell, name)
             model = RobotModel(setup.robot, frames=self.scene.frames(name))
             vel = VelocityEstimator(model.nv, setup.dt, self.cfg.velocity_filter_hz)
             enc = CriticalPointsEncoder(setup.id, len(self.scene.pair_names(name)))
+            self.scene.attach_model(name, model.model)
             self.robots[name] = _RobotState(setup, model, vel, enc)
         self._by_key = {rs.setup.keys.state: name for name, rs in self.robots.items()}
+        self._robot_list = list(self.robots.values())
         self.cycles = 0
+        self.unpaired = 0
+        """Lockstep cycles answered without critical points (robots out of step)."""
         self.skipped = 0
         self.last_seq = -1
         self._compute_max = 0.0
-        self._states: dict[str, ModelSnapshot] = {}
         self.errors: list[str] = []
         self._queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
 
@@ -140,6 +149,7 @@ class GeometryNode:
             "mode": self.mode,
             "rate_hz": self.cfg.rate_hz,
             "cycles": self.cycles,
+            "unpaired": self.unpaired,
             "pairs": self.scene.pair_count,
             "near_pairs": self.scene.near_count,
             "compute_us": self.compute.summary(),
@@ -196,11 +206,10 @@ class GeometryNode:
     def _warm_up(self, cycles: int = 20) -> None:
         """A few cycles at the scenarios' initial postures (first calls are slow)."""
         for _ in range(cycles):
-            states = {}
             for name, rs in self.robots.items():
                 q = np.array(rs.setup.scenario.initial.q, dtype=float)
-                states[name] = rs.model.update(q, np.zeros(rs.model.nv), 0.0)
-            self.scene.update(states)
+                self.scene.set_joint_state(name, q, np.zeros(rs.model.nv), 0.0)
+            self.scene.compute()
             for name, rs in self.robots.items():
                 self.scene.write_rows(name, rs.encoder.rows)
 
@@ -261,11 +270,7 @@ class GeometryNode:
             if any(rs.seq < 0 for rs in robots):
                 continue
             if lockstep:
-                t_min = min(rs.t for rs in robots)
-                behind = [rs for rs in robots if rs.t <= t_min + 0.5 * rs.setup.dt]
-                if not all(rs.fresh for rs in behind):
-                    continue
-                self._cycle(lockstep, behind)
+                self._lockstep_cycle()
                 continue
             else:
                 if now < next_cycle or not any(rs.fresh for rs in robots):
@@ -273,15 +278,45 @@ class GeometryNode:
                 next_cycle = max(next_cycle + period, now - period)
             self._cycle(lockstep, robots)
 
+    def _lockstep_cycle(self) -> None:
+        """Lockstep: one cycle once every robot behind has a new state.
+
+        Robots behind: robot time within half a period of the oldest. While any robot is ahead,
+        the cycle computes nothing and answers the robots behind with `UNPAIRED` messages.
+        """
+        robots = self._robot_list
+        if any(rs.seq < 0 for rs in robots):
+            return
+        t_min = min(rs.t for rs in robots)
+        behind = [rs for rs in robots if rs.t <= t_min + 0.5 * rs.setup.dt]
+        if not all(rs.fresh for rs in behind):
+            return
+        if len(behind) < len(robots):
+            self._unpaired(behind)
+        else:
+            self._cycle(True, behind)
+
+    def _unpaired(self, answer: list[_RobotState]) -> None:
+        """Lockstep, robots out of step: answer the robots behind without critical points."""
+        self.unpaired += 1
+        rejected = sum(self.stats.rejected.values())
+        stamp = time.monotonic_ns()
+        for rs in answer:
+            rs.fresh = False
+            payload = rs.encoder.finish(seq=rs.seq, stamp_ns=stamp, cycle=self.cycles, t_state=rs.t,
+                                        time_shift=0.0, compute_us=0.0, near=0, rejected=rejected,
+                                        flags=UNPAIRED)
+            rs.publisher.put(payload)
+            rs.published += 1
+
     def _cycle(self, lockstep: bool, answer: list[_RobotState]) -> None:
         """One geometry cycle on the newest states; publishes the rows of the robots ``answer``."""
         t0 = time.perf_counter()
-        states = self._states
+        scene = self.scene
         for name, rs in self.robots.items():
-            t = rs.t if lockstep else rs.arrival
-            states[name] = rs.model.update(rs.q, rs.velocity.value, t)
+            scene.set_joint_state(name, rs.q, rs.velocity.value, rs.t if lockstep else rs.arrival)
         t1 = time.perf_counter()
-        self.scene.update(states)
+        scene.compute()
         t2 = time.perf_counter()
         for name, rs in self.robots.items():
             if any(rs is a for a in answer):

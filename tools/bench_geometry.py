@@ -1,14 +1,17 @@
 """Benchmark of the geometry cycle: two iiwa 14 (bases 0.7 m apart along y), all link pairs.
 
 One cycle is what the geometry process computes per cycle (`geometry.node.GeometryNode._cycle`):
-both robots' kinematics (`RobotModel.update`), `CollisionScene.update` (placement, broad phase,
-narrow phase), robot 1's rows written into its message buffer (`CollisionScene.write_rows`) and
-the message encoded. Robot 1's rows: all 64 pairs of its links with robot 2's (``--table``: plus
+both robots' kinematics (``joints``: one forward-kinematics call per robot,
+`CollisionScene.set_joint_state`; ``snapshot``: the controller's full `RobotModel.update`, the
+path of in-process sources), the distances (`CollisionScene.compute`: placement, broad phase,
+narrow phase), both robots' rows written into their message buffers (`CollisionScene.write_rows`)
+and the messages encoded. Robot 1's rows: all 64 pairs of its links with robot 2's (``--table``: plus
 5 with a table, capsule-box pairs). Both arms move from the thesis's start pose
 q0 = [0, π/9, 0, -π/2, 0, π/2, 0] towards each other (joint 1 turned towards the other base, the
 elbow stretched) and back, so the cycles mix far and close poses (down to penetration). Every
 combination of narrow phase (python-fcl per pair, or the batch solution) and broad phase (on/off)
-is timed; the results of the variants are compared (largest distance difference).
+is timed on the joint-state path, and FCL with broad phase on the snapshot path; the results of
+the variants are compared (largest distance difference).
 
     .venv/bin/python tools/bench_geometry.py [--cycles 4000] [--cutoff 0.3] [--table] [--cpu 1] [--rt 50]
     .venv/bin/python tools/bench_geometry.py --cell-log geometry_us.npy  # a cell run's compute log
@@ -135,6 +138,7 @@ def main() -> None:
     ap.add_argument("--table", action="store_true", help="add a table (5 capsule-box rows)")
     ap.add_argument("--cpu", type=int, default=None, help="pin the benchmark to this CPU")
     ap.add_argument("--rt", type=int, default=None, help="run under SCHED_FIFO at this priority (1-99)")
+    ap.add_argument("--quick", action="store_true", help="only joints/fcl/broad and snapshot/fcl/broad")
     ap.add_argument("--cell-log", type=Path, default=None, help="summarise a geometry compute log (.npy)")
     ap.add_argument("--cell", choices=("lockstep", "realtime"), default=None, help="run the two-iiwa cell")
     ap.add_argument("--cell-cycles", type=int, default=3000)
@@ -165,8 +169,12 @@ def main() -> None:
     qs = [(q0 + s[k] * reach, q0 - s[k] * reach * mirror) for k in range(n)]
     dq = np.zeros(7)
     reference: np.ndarray | None = None
-    for narrow in ("fcl", "batch"):
-        for broad in (True, False):
+    variants = [("joints", "fcl", True), ("joints", "fcl", False), ("joints", "batch", True),
+                ("joints", "batch", False), ("snapshot", "fcl", True)]
+    if args.quick:
+        variants = variants[:1] + variants[-1:]
+    for path, narrow, broad in variants:
+        if True:
             # links 0-2 cannot reach the table top (link 2's capsule stays 0.11 m above it)
             low = [["iiwa_link_0", "table"], ["iiwa_link_1", "table"], ["iiwa_link_2", "table"]]
             table = [{"kind": "box", "name": "table", "center": [0.3, 0.35, -0.03], "size": [1.6, 1.6, 0.06]}]
@@ -181,6 +189,9 @@ def main() -> None:
             scene = cfg.build()
             models = {"r1": RobotModel(rc, frames=scene.frames("r1")),
                       "r2": RobotModel(rc, frames=scene.frames("r2"))}
+            joints = path == "joints"
+            for name, model in models.items():
+                scene.attach_model(name, model.model)
             enc = {name: CriticalPointsEncoder(1, len(scene.pair_names(name))) for name in models}
             times = np.zeros(n)
             near = np.zeros(n)
@@ -188,9 +199,13 @@ def main() -> None:
             gc.disable()
             for k in range(n):
                 t0 = time.perf_counter()
-                states = {"r1": models["r1"].update(qs[k][0], dq, k * 1e-3),
-                          "r2": models["r2"].update(qs[k][1], dq, k * 1e-3)}
-                scene.update(states)
+                if joints:
+                    scene.set_joint_state("r1", qs[k][0], dq, k * 1e-3)
+                    scene.set_joint_state("r2", qs[k][1], dq, k * 1e-3)
+                    scene.compute()
+                else:
+                    scene.update({"r1": models["r1"].update(qs[k][0], dq, k * 1e-3),
+                                  "r2": models["r2"].update(qs[k][1], dq, k * 1e-3)})
                 for name, e in enc.items():
                     scene.write_rows(name, e.rows)
                     e.finish(seq=k, stamp_ns=0, cycle=k, t_state=k * 1e-3, time_shift=0.0, compute_us=0.0,
@@ -207,10 +222,11 @@ def main() -> None:
             diff = float(np.abs(reference[ok] - dist[ok]).max(initial=0.0))
             same = bool(np.array_equal(np.isfinite(reference), np.isfinite(dist)))
             k_min = np.unravel_index(np.argmin(dist), dist.shape)
-            print(f"narrow={narrow:5} broad={broad!s:5} pairs={scene.pair_count} rows(r1)={enc['r1'].m} "
+            print(f"{path:8} narrow={narrow:5} broad={broad!s:5} pairs={scene.pair_count} "
+                  f"rows(r1)={enc['r1'].m} "
                   f"near mean={near.mean():.1f} max={near.max():.0f}  {_summary(us)}  "
                   f"min distance={dist[k_min]:.4f} m ({scene.pair_names('r1')[k_min[1]]}); "
-                  f"vs fcl+broad: max |Δd|={diff:.1e} m, same rows in range: {same}")
+                  f"vs first: max |Δd|={diff:.1e} m, same rows in range: {same}")
 
 
 if __name__ == "__main__":

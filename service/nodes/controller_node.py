@@ -558,6 +558,9 @@ class ControllerNode:
                     self._take_cp(s)
         origin = msg.time - self.ctrl.time_of(msg) if self.ctrl.commanding else msg.time
         m = self._cp_newest
+        if m is not None and m.unpaired:
+            # robots out of step (after a geometry outage): no new points, the rows keep their hold
+            m = None
         for con in self._bus_obstacles():
             src = con.source
             if not isinstance(src, BusCriticalPointSource):  # pragma: no cover - filtered

@@ -98,13 +98,14 @@ def test_robot1_keeps_the_safe_distance_saturates_the_approach_speed_and_waits(t
     assert run.controller1["geometry"]["constraints"]["robot2"]["received"] >= 1490
 
 
-# Long: after the restart the shortest distance (robots paired by wall time, robot 2's clock up to
-# 0.9 s ahead) fell to 0.010-0.025 m in two of five fresh-clone runs, below d_s - 1 mm; the kill,
-# hold and stop parts held every time. The restart path is under investigation (issue 6).
-@pytest.mark.long
+# While the geometry process is down the drivers run out of step (robot 2 up to seconds ahead).
+# The restarted process answers robot 1 without critical points until it has caught up (no rows
+# from states of different robot times), so robot 1 stays braked and resumes from both robots'
+# states at one robot time; the run ends 700 fresh cycles after that.
 def test_killing_the_geometry_process_stops_robot1_and_a_restart_resumes_avoidance(tmp_path):
-    kill_at, restart_at = 450, 800
-    run = run_two(tmp_path, 2600, kill_geometry_after=kill_at, restart_geometry_after=restart_at)
+    kill_at, restart_at = 450, 1000
+    run = run_two(tmp_path, 9000, kill_geometry_after=kill_at, restart_geometry_after=restart_at,
+                  resume_cycles=700)
     geo_events = run.controller1["geometry"]["events"]
     stale = [float(e.split()[0]) for e in geo_events if " stale " in e]
     fresh = [float(e.split()[0]) for e in geo_events if " fresh " in e]
@@ -130,6 +131,7 @@ def test_killing_the_geometry_process_stops_robot1_and_a_restart_resumes_avoidan
     after = paired.shortest[i_fresh:]
     speed_after = paired.tcp_speed[i_fresh:]
     lag = run.r2_wall["robot_time"] - run.r1["robot_time"]
+    i_min = i_fresh + int(np.argmin(after)) if after.size else i_fresh
     print(f"kill at r1 cycle {kill_at} (t >= {kill_at * 1e-3:.3f} s): stale at {t_stale:.3f} s "
           f"(age at detection "
           f"{[round(a * 1e3, 1) for a in ages]} ms; max_age {MAX_AGE * 1e3:.0f} ms); shortest distance then "
@@ -139,8 +141,9 @@ def test_killing_the_geometry_process_stops_robot1_and_a_restart_resumes_avoidan
           f"at the stale event {joint_speed[i0]:.3f} rad/s, max from +{BRAKE_AFTER + 0.25:.2f} s to fresh "
           f"{js.max(initial=0.0):.4f} rad/s; fresh again at {t_fresh:.3f} s; after: min distance "
           f"{after.min():.4f} m, "
-          f"robot 1 TCP peak speed {speed_after.max(initial=0.0):.3f} m/s; robot 2's clock ahead by up to "
-          f"{lag.max():.3f} s after the outage")
+          f"robot 1 TCP peak speed {speed_after.max(initial=0.0):.3f} m/s; robot 2's clock ahead by "
+          f"{lag.min():.3f} to {lag.max():.3f} s after the outage; after-fresh minimum at "
+          f"{t[i_min]:.3f} s (robot 2 ahead by {lag[i_min]:.3f} s)")
     # notices within the configured age: the last data is of a cycle at or after the kill request
     # (robot 1 at kill_at cycles; the lockstep cell runs on while the kill is delivered)
     assert t_stale - kill_at * 1e-3 <= MAX_AGE + 0.02

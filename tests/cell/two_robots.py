@@ -137,6 +137,18 @@ def _standby_geometry(cell: str, ready: str, go: str, summary: str, compute_log:
     return node.run(stop)
 
 
+def _fresh_cycles(session: Any) -> int | None:
+    """Robot 1's commanding cycles once its controller reports fresh critical points after a
+    stale phase (None before)."""
+    from service.bus.presence import query_status
+
+    for v in query_status(session, "two/r1/controller/status", timeout=0.5).values():
+        events = (v.get("geometry") or {}).get("events", [])
+        if any(" stale " in e for e in events) and " fresh " in events[-1]:
+            return int(v.get("commanding_cycles", 0))
+    return None
+
+
 def _matched(a: Any, b: Any) -> tuple[dict[str, Any], dict[str, Any]]:
     """Rows of both recordings at the robot times they share."""
     ta = np.round(np.asarray(a["robot_time"]) * 1e6).astype(np.int64)
@@ -154,7 +166,7 @@ def _by_wall(a: dict[str, Any], b: Any) -> dict[str, Any]:
 
 def run_two(folder: Path, cycles: int, *, kill_geometry_after: int | None = None,
             restart_geometry_after: int | None = None, r1_scenario: Path | None = None,
-            mode: str = "lockstep") -> TwoRun:
+            mode: str = "lockstep", resume_cycles: int | None = None) -> TwoRun:
     """Run the cell until robot 1 has ``cycles`` commanding cycles.
 
     Args:
@@ -166,6 +178,11 @@ def run_two(folder: Path, cycles: int, *, kill_geometry_after: int | None = None
             commanding cycles (after the kill).
         r1_scenario: Another scenario of robot 1 (e.g. with pushes).
         mode: Timing mode of the cell.
+        resume_cycles: With a restart: end the run (SIGTERM to robot 1's driver, which saves
+            its recording) once robot 1's controller has run this many commanding cycles on
+            fresh critical points again (``cycles`` is then only the budget). After an outage
+            the robots are out of step and robot 1 holds until it has caught up with robot 2,
+            which takes as long as robot 2 ran ahead.
     """
     cell = write_two_cell(folder, r1_scenario=r1_scenario, mode=mode)
     data = yaml.safe_load(cell.read_text(encoding="utf-8"))
@@ -206,6 +223,12 @@ def run_two(folder: Path, cycles: int, *, kill_geometry_after: int | None = None
                                     timeout=120, period=0.001), drivers[0].log()
                     standby.go()
                     geo = standby
+                    if resume_cycles is not None:
+                        fresh_at = wait_for(lambda: _fresh_cycles(s), timeout=300, period=0.01)
+                        assert fresh_at, "no fresh critical points after the restart"
+                        assert wait_for(lambda: reached("two/r1/controller/status", fresh_at + resume_cycles),
+                                        timeout=300, period=0.005), ctl[0].log()
+                        drivers[0].signal(signal.SIGTERM)
         assert drivers[0].wait(timeout=300) == 0, drivers[0].log()
         assert drivers[1].stop() == 0, drivers[1].log()
         for c in ctl:
