@@ -168,8 +168,8 @@ class SaturationLoop:
         self.dJc = self.stack.dJdq
         self.lo = self.stack.lo
         self.hi = self.stack.hi
-        self.ddc = np.zeros(m)
-        """Predicted constraint accelerations of the final solution [units/s²]."""
+        self._ddc = np.zeros(m)
+        self._ddc_stale = False  # `ddc` is J_c q̈ (in _y) + ddc0, formed when read
         self._v = np.zeros((2, m))  # violations: row 0 of c̈_max, row 1 of c̈_min
         self._v_flat = self._v.reshape(-1)
         self._v_hi, self._v_lo = self._v[0], self._v[1]
@@ -224,6 +224,17 @@ class SaturationLoop:
         self._hysteretic = config.order == "hysteretic"
         self._prev: list[int] = []  # rows saturated at the end of the previous cycle, in order
         self._prev_up: list[bool] = []  # ... and whether at their upper bound
+
+    @property
+    def ddc(self) -> FloatArray:
+        """Predicted constraint accelerations of the last cycle's solution [units/s²], shape (m,).
+
+        ``J_c q̈ + J_c M⁻¹ τ_ext + J̇_c q̇``; formed on the first read after a cycle (a buffer).
+        """
+        if self._ddc_stale:
+            np.add(self._y, self._ddc0, out=self._ddc)
+            self._ddc_stale = False
+        return self._ddc
 
     def release(self) -> None:
         """Release a latched stop: the next cycle runs the hierarchy again."""
@@ -348,7 +359,7 @@ class SaturationLoop:
                 if not fast:
                     self._level(m)
                     s._hierarchy(snap, top=True)
-        np.add(self._y, self._ddc0, out=self.ddc)
+        self._ddc_stale = True  # `_y` holds J_c q̈ of the final solution
         if self._hysteretic and (self.sat_rows or self._prev):
             self._prev[:] = self.sat_rows
             self._prev_up[:] = [bool(self.target[self.m_max - 1 - k] >= self.hi[r])
@@ -626,5 +637,5 @@ class SaturationLoop:
         if event is not None:
             diag.events.append(event)
         # Report the prediction of the braking command.
-        np.dot(self.Jc, a, out=self.ddc)
-        self.ddc += self._ddc0
+        np.dot(self.Jc, a, out=self._y)
+        self._ddc_stale = True
