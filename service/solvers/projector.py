@@ -92,7 +92,8 @@ class _Level:
         self.D = np.zeros((k, k))  # IWIS damping matrix
         self.psd = PsdDamping(k)  # its buffers when Λ̂ is singular
         self.r = np.zeros(k)  # residual acceleration
-        self.r0 = np.zeros(k)  # ẍ - J̇ q̇ of this cycle (the residual at a = 0)
+        self.r0 = np.zeros(k)  # ẍ - J̇ q̇ of this cycle (the residual at a = 0); read only
+        self.zero_drift = task.zero_drift
         self.fk = np.zeros(k)  # IWIS spring-damper part
         self.X = np.zeros((k, nv))  # Λ̂ Ĵ M⁻¹ (projector update)
         self.eq = np.zeros((k, nv), dtype=bool)
@@ -233,7 +234,10 @@ class ProjectorSolver(Solver):
         for lv in self.levels:
             terms = lv.task.compute(snap, t)
             lv.terms = terms
-            np.subtract(terms.ddx, terms.dJdq, out=lv.r0)
+            if lv.zero_drift:  # ẍ - J̇ q̇ = ẍ: the task's own buffer (never written here)
+                lv.r0 = terms.ddx
+            else:
+                np.subtract(terms.ddx, terms.dJdq, out=lv.r0)
         self._check_joint_shortcut(snap)
         Mi = snap.M_inv
         self._snap = snap

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from enum import StrEnum
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
@@ -57,6 +57,10 @@ class Task(ABC):
         nv: Number of robot joints.
         kind: OSC or IWIS.
     """
+
+    zero_drift: ClassVar[bool] = False
+    """True for tasks whose ``J̇ q̇`` is identically zero (a constant Jacobian): a solver may then
+    use ``ẍ_cmd`` itself as ``ẍ_cmd - J̇ q̇``."""
 
     def __init__(
         self, name: str, dim: int, nv: int, kind: ImpedanceKind = ImpedanceKind.OSC

@@ -58,6 +58,8 @@ class JointDampingTask(Task):
         name: Task name.
     """
 
+    zero_drift = True  # J = I: J̇ q̇ = 0
+
     def __init__(self, nv: int, *, damping: FloatArray, name: str = "damping") -> None:
         super().__init__(name, nv, nv, ImpedanceKind.OSC)
         check_shape("damping", damping, (nv,))

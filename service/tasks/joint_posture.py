@@ -63,6 +63,8 @@ class JointPostureTask(Task):
         name: Task name.
     """
 
+    zero_drift = True  # J = I: J̇ q̇ = 0
+
     def __init__(
         self,
         nv: int,
