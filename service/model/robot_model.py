@@ -256,7 +256,8 @@ class RobotModel:
             np.concatenate([get(m, d, fid, lwa) for get, fid in jobs], out=self._used)
         np.dot(self._used, self._dq, out=self._used_q)
         snap = self.snapshot
-        snap._mark_updated(t)
+        snap.t = t  # ModelSnapshot._mark_updated, inlined
+        snap._L_stale = snap._nu_stale = True
         return snap
 
     def inverse_dynamics(self, q: FloatArray, dq: FloatArray, ddq: FloatArray) -> FloatArray:

@@ -79,6 +79,7 @@ class AugmentedProjectorSolver(ProjectorSolver):
         self._NN = np.zeros((n, n))
         self._top = False
         self._y = np.zeros(self._rows.shape[0])
+        self._ys = [self._y[:k] for k in range(self._y.shape[0] + 1)]  # its leading parts
         self._A = np.zeros_like(self._rows)  # rows above a last joint task when a level was cut
         self._n_valid = 0  # projectors _Ns[0 .. _n_valid] are those of the last call
         # Closed form of "one OSC task above a last joint task" (see `_fast_begin`).
@@ -273,7 +274,7 @@ class AugmentedProjectorSolver(ProjectorSolver):
         if rows == 0:
             np.copyto(a, q2)
             return
-        y = self._y[:rows]
+        y = self._ys[rows]
         np.dot(B, q2, out=y)
         np.subtract(beta, y, out=y)
         G = self._G[rows]
