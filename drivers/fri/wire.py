@@ -50,6 +50,10 @@ HEADER_SIZE = _HEADER.size
 _MON_FIXED = struct.Struct("<dd8B")
 _MON_ARRAYS = 6
 _CMD_ARRAYS = 2
+_MON_HEAD = struct.Struct("<4sHHIHHQqdd8B")
+"""Header and fixed monitoring fields in one unpack (the decoders' fast path)."""
+_all = np.logical_and.reduce
+"""``all`` of a boolean vector without the Python wrapper of ``ndarray.all``."""
 
 
 class MessageType(IntEnum):
@@ -85,6 +89,10 @@ class DecodeStats:
     def reject(self, err: DecodeError) -> None:
         """Count a rejection."""
         self.rejected[err.reason] += 1
+
+
+_MON_BODY = HEADER_SIZE + _MON_FIXED.size
+"""Offset of the joint vectors in a monitoring message [bytes]."""
 
 
 def monitoring_size(n: int) -> int:
@@ -181,6 +189,17 @@ _MON_ENUMS: tuple[tuple[str, type[IntEnum]], ...] = (
 _LOOKUP: dict[type[IntEnum], dict[int, IntEnum]] = {cls: {int(m): m for m in cls} for _n, cls in _MON_ENUMS}
 
 
+def _table(cls: type[IntEnum]) -> tuple[IntEnum, ...]:
+    """Members of ``cls`` indexed by value (every monitoring enumeration counts from 0 without gaps)."""
+    members = sorted(cls, key=int)
+    if [int(m) for m in members] != list(range(len(members))):  # pragma: no cover - fixed enums
+        raise PhriError(f"{cls.__name__}: values must be 0..{len(members) - 1}")
+    return tuple(members)
+
+
+_SESSION, _QUALITY, _SAFETY, _DRIVE, _OPMODE, _CTRLMODE, _CMDMODE = (_table(cls) for _n, cls in _MON_ENUMS)
+
+
 def _enum(cls: type[IntEnum], value: int, name: str) -> IntEnum:
     member = _LOOKUP[cls].get(value) if cls in _LOOKUP else None
     if member is not None:
@@ -261,9 +280,10 @@ class MonitoringDecoder:
         self.n = n
         self.robot_id = robot_id
         self._arrays = np.zeros((_MON_ARRAYS, n))
-        self._raw = bytearray(8 * _MON_ARRAYS * n)  # the received vectors, copied as bytes
-        self._scratch = np.frombuffer(self._raw, dtype="<f8").reshape(_MON_ARRAYS, n)
-        self._finite = np.zeros((_MON_ARRAYS, n), dtype=bool)
+        self._flat = self._arrays.reshape(-1)
+        self._count = _MON_ARRAYS * n
+        self._finite = np.zeros(self._count, dtype=bool)
+        self._size = monitoring_size(n)
         z = self._arrays
         self.msg = MonitoringMessage(
             seq=0, time_sec=0, time_nsec=0, sample_time=1e-3, session_state=SessionState.IDLE,
@@ -277,20 +297,37 @@ class MonitoringDecoder:
     def decode(self, data: bytes | bytearray | memoryview) -> MonitoringMessage:
         """Decode and validate ``data`` into the reused message.
 
+        A well-formed message is checked in one pass (one unpack of the header and the fixed
+        fields, enumerations by table); anything else takes the general path, which names the
+        reason.
+
         Raises:
             DecodeError: As `decode_monitoring`.
         """
-        _nj, seq, stamp, enums, sample_time, tracking = _check_monitoring(data, self.n, self.robot_id)
-        self._raw[:] = memoryview(data)[HEADER_SIZE + _MON_FIXED.size:]
-        if not np.isfinite(self._scratch, out=self._finite).all():
+        if len(data) != self._size:
+            _check_monitoring(data, self.n, self.robot_id)  # raises with the reason
+        (magic, version, mtype, rid, nj, _res, seq, stamp, sample_time, tracking,
+         c0, c1, c2, c3, c4, c5, c6, _pad) = _MON_HEAD.unpack_from(data, 0)
+        if (magic != MAGIC or version != SCHEMA_VERSION or mtype != MessageType.MONITORING or nj != self.n
+                or (self.robot_id is not None and rid != self.robot_id)
+                or not (0.0 < sample_time <= 1.0 and 0.0 <= tracking <= 1.0 and stamp >= 0)):
+            _check_monitoring(data, self.n, self.robot_id)  # raises with the reason
+        try:
+            enums = (_SESSION[c0], _QUALITY[c1], _SAFETY[c2], _DRIVE[c3], _OPMODE[c4], _CTRLMODE[c5],
+                     _CMDMODE[c6])
+        except IndexError:
+            _check_monitoring(data, self.n, self.robot_id)  # raises bad_enum
+            raise  # pragma: no cover - the general path raised
+        raw = np.frombuffer(data, dtype="<f8", count=self._count, offset=_MON_BODY)
+        if not _all(np.isfinite(raw, out=self._finite)):
             raise DecodeError("non_finite", "joint vectors contain NaN or inf")
         a = self._arrays
-        np.copyto(a, self._scratch)
+        np.copyto(self._flat, raw)
         m = self.msg
         m.seq, m.time_sec, m.time_nsec = seq, stamp // 1_000_000_000, stamp % 1_000_000_000
         m.sample_time, m.tracking_performance = sample_time, tracking
         (m.session_state, m.quality, m.safety_state, m.drive_state, m.operation_mode, m.control_mode,
-         m.command_mode) = enums  # type: ignore[assignment]
+         m.command_mode) = enums
         m.measured_position, m.measured_torque, m.commanded_position = a[0], a[1], a[2]
         m.commanded_torque, m.external_torque, m.ipo_position = a[3], a[4], a[5]
         return m
@@ -406,7 +443,10 @@ class CommandDecoder:
         self.n = n
         self.robot_id = robot_id
         self._arrays = np.zeros((_CMD_ARRAYS, n))
-        self._finite = np.zeros((_CMD_ARRAYS, n), dtype=bool)
+        self._flat = self._arrays.reshape(-1)
+        self._count = _CMD_ARRAYS * n
+        self._finite = np.zeros(self._count, dtype=bool)
+        self._size = command_size(n)
         self.msg = CommandMessage(seq=0, joint_position=self._arrays[0], torque=self._arrays[1])
         self.stamp_ns = 0
         """Sender's stamp of the last decoded command [ns]."""
@@ -417,15 +457,20 @@ class CommandDecoder:
         Raises:
             DecodeError: As `decode_command`.
         """
-        _rid, nj, seq, stamp = _header(data, MessageType.COMMAND, self.n, self.robot_id)
-        if len(data) != command_size(nj):
+        if len(data) == self._size:
+            magic, version, mtype, rid, nj, _res, seq, stamp = _HEADER.unpack_from(data, 0)
+            if (magic != MAGIC or version != SCHEMA_VERSION or mtype != MessageType.COMMAND or nj != self.n
+                    or (self.robot_id is not None and rid != self.robot_id)):
+                _header(data, MessageType.COMMAND, self.n, self.robot_id)  # raises with the reason
+        else:
+            _rid, nj, seq, stamp = _header(data, MessageType.COMMAND, self.n, self.robot_id)
             raise DecodeError(
                 "bad_length", f"expected {command_size(nj)} bytes for {nj} joints, got {len(data)}"
             )
-        raw = np.frombuffer(data, dtype="<f8", offset=HEADER_SIZE).reshape(_CMD_ARRAYS, nj)
-        if not np.isfinite(raw, out=self._finite).all():
+        raw = np.frombuffer(data, dtype="<f8", count=self._count, offset=HEADER_SIZE)
+        if not _all(np.isfinite(raw, out=self._finite)):
             raise DecodeError("non_finite", "joint vectors contain NaN or inf")
-        np.copyto(self._arrays, raw)
+        np.copyto(self._flat, raw)
         m = self.msg
         m.seq, m.joint_position, m.torque = seq, self._arrays[0], self._arrays[1]
         self.stamp_ns = stamp

@@ -70,6 +70,9 @@ _BAD_WARNINGS = tuple(
     )
 )
 log = logging.getLogger(__name__)
+_any = np.logical_or.reduce
+"""``any`` of a boolean vector without the Python wrapper of ``ndarray.any`` (per-cycle checks)."""
+_all = np.logical_and.reduce
 
 
 def _route_mujoco_warnings() -> None:
@@ -186,6 +189,12 @@ class MujocoFriRobot:
         self._tau_sensor_true = z(n)
         self._tau_ext_true = z(n)
         self._unclamped = z(n)
+        self._vbuf = z(n)
+        self._bbuf = np.zeros(n, dtype=bool)
+        self._absv = np.zeros(self.model.nv)
+        self._absq = np.zeros(self.model.nq)
+        self._warn_count = self.data.warning.number  # a live view of MuJoCo's warning counters
+        self._n_wrenches = len(self._wrenches)
         self._t_eval = 0.0
         self._k = 0
         self._safety = SafetyState.NORMAL
@@ -236,8 +245,11 @@ class MujocoFriRobot:
         self._rx_invalid = False
 
     def _warnings(self) -> int:
-        w = self.data.warning
-        return int(sum(w[i].number for i in _BAD_WARNINGS))
+        w = self._warn_count
+        total = 0
+        for i in _BAD_WARNINGS:
+            total += int(w[i])
+        return total
 
     # ------------------------------------------------------------------ reset / session
 
@@ -411,10 +423,20 @@ class MujocoFriRobot:
     def _build_message(self) -> MonitoringMessage:
         ns = round(self._k * self.dt * 1e9)
         sec, nsec = divmod(ns, 1_000_000_000)
-        q_c = self._commanded_position(np.empty(self.n))
-        dev = float(np.max(np.abs(q_c - self._q_msr))) if self.n else 0.0
+        a = np.empty((6, self.n))  # one block for the message's own vectors (one allocation)
+        q_msr, tau_msr, q_c, tau_c, tau_ext, q_ipo = a
+        self._commanded_position(q_c)
+        v = np.abs(np.subtract(q_c, self._q_msr, out=self._vbuf), out=self._vbuf)
+        dev = float(np.maximum.reduce(v)) if self.n else 0.0
         tracking = 1.0 - min(1.0, dev / self.sim.position_guard)
-        active = self._drive == Drive.IMPEDANCE
+        np.copyto(q_msr, self._q_msr)
+        np.copyto(tau_msr, self._tau_msr)
+        if self._drive == Drive.IMPEDANCE:
+            np.copyto(tau_c, self._tau_cmd)
+        else:
+            tau_c.fill(0.0)
+        np.copyto(tau_ext, self._estimator.value)
+        np.copyto(q_ipo, q_c)
         return MonitoringMessage(
             seq=self._k,
             time_sec=int(sec),
@@ -428,12 +450,12 @@ class MujocoFriRobot:
             control_mode=ControlMode.JOINT_IMPEDANCE,
             command_mode=ClientCommandMode.TORQUE,
             tracking_performance=tracking,
-            measured_position=self._q_msr.copy(),
-            measured_torque=self._tau_msr.copy(),
+            measured_position=q_msr,
+            measured_torque=tau_msr,
             commanded_position=q_c,
-            commanded_torque=self._tau_cmd.copy() if active else np.zeros(self.n),
-            external_torque=self._estimator.value.copy(),
-            ipo_position=q_c.copy(),
+            commanded_torque=tau_c,
+            external_torque=tau_ext,
+            ipo_position=q_ipo,
         )
 
     def _reject(self, reason: str, detail: str) -> bool:
@@ -478,14 +500,15 @@ class MujocoFriRobot:
         if q.shape != (self.n,) or tau.shape != (self.n,):
             self._rx_invalid = True
             return self._reject("length", f"expected ({self.n},), got {q.shape} and {tau.shape}")
-        if not (np.isfinite(q).all() and np.isfinite(tau).all()):
+        b, v = self._bbuf, self._vbuf
+        if not (_all(np.isfinite(q, out=b)) and _all(np.isfinite(tau, out=b))):
             self._rx_invalid = True
             return self._reject("non_finite", "joint_position or torque not finite")
-        if (np.abs(tau) > self.tau_max).any():
+        if _any(np.greater(np.abs(tau, out=v), self.tau_max, out=b)):
             self._rx_invalid = True
             i = int(np.argmax(np.abs(tau) - self.tau_max))
             return self._reject("torque_range", f"joint {i}: |{tau[i]:.6g}| > {self.tau_max[i]:.6g} Nm")
-        if (q < self.q_min).any() or (q > self.q_max).any():
+        if _any(np.less(q, self.q_min, out=b)) or _any(np.greater(q, self.q_max, out=b)):
             self._rx_invalid = True
             i = int(np.argmax(np.maximum(self.q_min - q, q - self.q_max)))
             return self._reject(
@@ -572,8 +595,8 @@ class MujocoFriRobot:
                 np.copyto(self._tau_cmd, self._rx_tau)
             if res.became_active:
                 self._enter(Drive.IMPEDANCE, self._q_cmd)
-            dev = np.abs(self._q_cmd - self._q_msr)
-            if np.any(dev > self.sim.position_guard):
+            dev = np.abs(np.subtract(self._q_cmd, self._q_msr, out=self._vbuf), out=self._vbuf)
+            if _any(np.greater(dev, self.sim.position_guard, out=self._bbuf)):
                 i = int(np.argmax(dev))
                 self.counters["position_guard"] += 1
                 guard = self.sim.position_guard
@@ -615,7 +638,7 @@ class MujocoFriRobot:
         m, d = self.model, self.data
         mujoco.mj_step1(m, d)
         d.xfrc_applied[:] = 0.0
-        if len(self._wrenches):
+        if self._n_wrenches:
             self._wrenches.apply(t, d)
         if self._drive == Drive.BRAKING:
             self._brake.sample(t - self._brake_t0, self._q_ref, self._v_ref, self._a_ref)
@@ -626,9 +649,8 @@ class MujocoFriRobot:
             self._ctrl += self._tmp
             np.copyto(d.ctrl, self._ctrl)
         mujoco.mj_step2(m, d)
-        np.add(d.actuator_force, d.qfrc_gravcomp, out=self._unclamped)
-        np.abs(self._unclamped, out=self._unclamped)
-        clamped = bool((self._unclamped > self._tau_clamp).any())
+        u = np.add(d.actuator_force, d.qfrc_gravcomp, out=self._unclamped)
+        clamped = bool(_any(np.greater(np.abs(u, out=u), self._tau_clamp, out=self._bbuf)))
         self._sensor_torque()
         # The estimator sees the torque transmitted before any brake acts: with the brakes locked
         # (q̈ = 0 in fact) M·0 + b - (τ_s - M q̈_free) equals M q̈_free + b - τ_s.
@@ -663,7 +685,7 @@ class MujocoFriRobot:
             self._tau_sensor_true -= self._tmp
         else:
             np.copyto(self._tau_motor, d.qfrc_actuator)
-        if len(self._wrenches):
+        if self._n_wrenches:
             self._wrenches.joint_torque(t_eval, m, d, self._tau_ext_true)
         else:
             self._tau_ext_true[:] = 0.0
@@ -676,8 +698,8 @@ class MujocoFriRobot:
         d = self.data
         lim = self.sim.divergence
         problem = ""
-        v = float(np.abs(d.qvel).max())
-        q = float(np.abs(d.qpos).max())
+        v = float(np.maximum.reduce(np.abs(d.qvel, out=self._absv)))
+        q = float(np.maximum.reduce(np.abs(d.qpos, out=self._absq)))
         if not (math.isfinite(v) and math.isfinite(q)):
             problem = "non-finite joint state"
         elif v > lim.max_velocity:

@@ -70,9 +70,11 @@ class ScriptedWrenches:
         self._bodies = [sim_model.body_id(c.body, key=f"wrenches[{i}].body") for i, c in enumerate(cfgs)]
         self._names = [c.name or f"wrench{i}" for i, c in enumerate(cfgs)]
         self._body_names = [sim_model.model.body(b).name for b in self._bodies]
-        self._point = [np.array(c.point, dtype=float) for c in cfgs]
         self._force = [np.array(c.force, dtype=float) for c in cfgs]
         self._torque = [np.array(c.torque, dtype=float) for c in cfgs]
+        self._point_body = [tuple(float(x) for x in c.point) for c in cfgs]
+        self._force_xyz = [tuple(float(x) for x in c.force) for c in cfgs]
+        self._torque_xyz = [tuple(float(x) for x in c.torque) for c in cfgs]
         self._spring_f = [np.zeros(3) for _ in cfgs]
         self._anchor: list[FloatArray | None] = [
             None if c.spring is None or c.spring.anchor is None else np.array(c.spring.anchor, dtype=float)
@@ -82,15 +84,21 @@ class ScriptedWrenches:
         self._p = np.zeros(3)
         self._f = np.zeros(3)
         self._m = np.zeros(3)
-        self._tmp = np.zeros(3)
 
     def __len__(self) -> int:
         return len(self._cfgs)
 
-    def _point_world(self, data: mujoco.MjData, i: int, out: FloatArray) -> FloatArray:
+    def _point_xyz(self, data: mujoco.MjData, i: int) -> tuple[float, float, float]:
+        """Point of application of wrench ``i`` in world coordinates [m] (body pose current)."""
         b = self._bodies[i]
-        np.dot(data.xmat[b].reshape(3, 3), self._point[i], out=out)
-        out += data.xpos[b]
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = data.xmat[b].tolist()
+        ox, oy, oz = data.xpos[b].tolist()
+        x, y, z = self._point_body[i]
+        return (ox + r00 * x + r01 * y + r02 * z, oy + r10 * x + r11 * y + r12 * z,
+                oz + r20 * x + r21 * y + r22 * z)
+
+    def _point_world(self, data: mujoco.MjData, i: int, out: FloatArray) -> FloatArray:
+        out[:] = self._point_xyz(data, i)
         return out
 
     def _scale(self, i: int, t: float) -> float:
@@ -103,8 +111,12 @@ class ScriptedWrenches:
         out *= s
         return out
 
-    def _update_spring(self, i: int, data: mujoco.MjData, p: FloatArray, active: bool) -> None:
-        """Spring force ``k (a - p) - d ṗ`` at the point ``p`` (velocities current)."""
+    def _update_spring(self, i: int, data: mujoco.MjData, p: tuple[float, float, float],
+                       active: bool) -> None:
+        """Spring force ``k (a - p) - d ṗ`` at the point ``p`` [m] (velocities current).
+
+        ``ṗ = v_o + ω × (p - o)`` from the body's velocity at its origin ``o``.
+        """
         sp = self._cfgs[i].spring
         if sp is None:
             return
@@ -116,40 +128,57 @@ class ScriptedWrenches:
             return
         anchor = self._anchor[i]
         if anchor is None:
-            anchor = p.copy()
+            anchor = np.array(p)
             self._anchor[i] = anchor
         b = self._bodies[i]
         mujoco.mj_objectVelocity(self._model, data, mujoco.mjtObj.mjOBJ_BODY, b, self._vel, 0)
-        np.subtract(p, data.xpos[b], out=self._tmp)
-        v = np.cross(self._vel[:3], self._tmp)
-        v += self._vel[3:]
-        np.subtract(anchor, p, out=f)
-        f *= sp.stiffness
-        f -= sp.damping * v
+        wx, wy, wz, vx, vy, vz = self._vel.tolist()  # [angular; linear] at the body origin, world axes
+        ox, oy, oz = data.xpos[b].tolist()
+        px, py, pz = p
+        rx, ry, rz = px - ox, py - oy, pz - oz
+        vx += wy * rz - wz * ry
+        vy += wz * rx - wx * rz
+        vz += wx * ry - wy * rx
+        ax, ay, az = anchor.tolist()
+        k, d = sp.stiffness, sp.damping
+        f[:] = (k * (ax - px) - d * vx, k * (ay - py) - d * vy, k * (az - pz) - d * vz)
 
     def apply(self, t: float, data: mujoco.MjData) -> bool:
         """Add the wrenches active at ``t`` to ``data.xfrc_applied`` (kinematics must be current).
+
+        The lever arm of a force ``F`` at ``p`` about the CoM ``c`` is written out,
+        ``τ += (p - c) × F``, in plain float arithmetic (three-vectors: numpy's per-call cost
+        would dominate).
 
         Returns:
             True if any wrench is active.
         """
         active = False
+        xfrc = data.xfrc_applied
         for i, b in enumerate(self._bodies):
-            s = self._scale(i, t)
             c = self._cfgs[i]
-            on = c.t0 <= t and (c.t1 is None or t <= c.t1)
+            s = ramp_scale(t, c.t0, c.t1, c.ramp)
+            p: tuple[float, float, float] | None = None
             if c.spring is not None:
-                self._update_spring(i, data, self._point_world(data, i, self._p), on)
+                p = self._point_xyz(data, i)
+                self._update_spring(i, data, p, c.t0 <= t and (c.t1 is None or t <= c.t1))
             if s == 0.0:
                 continue
             active = True
-            self._force_at(i, s, self._f)
-            np.multiply(self._torque[i], s, out=self._m)
-            p = self._point_world(data, i, self._p)
-            np.subtract(p, data.xipos[b], out=self._tmp)
-            data.xfrc_applied[b, :3] += self._f
-            data.xfrc_applied[b, 3:] += self._m
-            data.xfrc_applied[b, 3:] += np.cross(self._tmp, self._f)
+            if p is None:
+                p = self._point_xyz(data, i)
+            f0, f1, f2 = self._force_xyz[i]
+            s0, s1, s2 = self._spring_f[i].tolist()
+            fx, fy, fz = (f0 + s0) * s, (f1 + s1) * s, (f2 + s2) * s
+            t0, t1, t2 = self._torque_xyz[i]
+            cx, cy, cz = data.xipos[b].tolist()
+            rx, ry, rz = p[0] - cx, p[1] - cy, p[2] - cz
+            row = xfrc[b]
+            w0, w1, w2, w3, w4, w5 = row.tolist()
+            row[:] = (w0 + fx, w1 + fy, w2 + fz,
+                      w3 + t0 * s + (ry * fz - rz * fy),
+                      w4 + t1 * s + (rz * fx - rx * fz),
+                      w5 + t2 * s + (rx * fy - ry * fx))
         return active
 
     def joint_torque(

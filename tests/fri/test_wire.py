@@ -172,3 +172,66 @@ def test_reusing_decoders_reject_like_the_functions_and_keep_the_last_good_messa
         CommandEncoder(7, 3).encode(1, np.zeros(6), np.zeros(7))
     with pytest.raises(DecodeError, match="bad_dimension"):
         MonitoringEncoder(6, 3).encode(_monitoring())
+
+
+def _outcome(decode, data):
+    """("ok", message) or (rejection reason, None)."""
+    try:
+        return "ok", decode(data)
+    except DecodeError as err:
+        return err.reason, None
+
+
+def _mutations(good: bytes, float_offsets: range) -> list[bytes]:
+    """Every byte set to 0x00, 0xFF and flipped; non-finite and out-of-range floats; truncations."""
+    out = []
+    for i in range(len(good)):
+        for v in (0x00, 0xFF, good[i] ^ 0x55):
+            b = bytearray(good)
+            b[i] = v
+            out.append(bytes(b))
+    for off in float_offsets:
+        for x in (np.nan, np.inf, -np.inf, -1.0, 2.0, 0.0):
+            b = bytearray(good)
+            struct.pack_into("<d", b, off, x)
+            out.append(bytes(b))
+    out += [good[:k] for k in (0, 5, HEADER_SIZE - 1, HEADER_SIZE, len(good) - 8, len(good) - 1)]
+    out.append(good + b"\0")
+    return out
+
+
+def test_reusing_decoders_accept_and_reject_exactly_like_the_functions():
+    good = encode_monitoring(_monitoring(), 3)
+    floats = range(HEADER_SIZE, len(good), 8)  # sample time, tracking, then the joint vectors
+    dec = MonitoringDecoder(7, 3)
+    reasons = set()
+    for data in _mutations(good, floats):
+        want, ref = _outcome(lambda d: decode_monitoring(d, n=7, robot_id=3), data)
+        got, msg = _outcome(dec.decode, data)
+        assert got == want, (data, want, got)
+        reasons.add(got)
+        if ref is not None:
+            for field in MonitoringMessage.__slots__:
+                a, b = getattr(ref, field), getattr(msg, field)
+                if isinstance(a, np.ndarray):
+                    np.testing.assert_array_equal(a, b)
+                else:
+                    assert a == b and type(a) is type(b), field
+    assert {"ok", "truncated", "bad_length", "bad_magic", "bad_version", "bad_type", "bad_robot",
+            "bad_dimension", "bad_enum", "bad_value", "non_finite"} <= reasons
+
+    cmd = encode_command(CommandMessage(seq=9, joint_position=np.arange(7.0), torque=-np.arange(7.0)), 3, 4)
+    cdec = CommandDecoder(7, 3)
+    reasons = set()
+    for data in _mutations(cmd, range(HEADER_SIZE, len(cmd), 8)):
+        want, ref = _outcome(lambda d: decode_command(d, n=7, robot_id=3), data)
+        got, c = _outcome(cdec.decode, data)
+        assert got == want, (data, want, got)
+        reasons.add(got)
+        if ref is not None:
+            ref_cmd, stamp = ref
+            assert c.seq == ref_cmd.seq and cdec.stamp_ns == stamp
+            np.testing.assert_array_equal(c.joint_position, ref_cmd.joint_position)
+            np.testing.assert_array_equal(c.torque, ref_cmd.torque)
+    assert {"ok", "truncated", "bad_length", "bad_magic", "bad_version", "bad_type", "bad_robot",
+            "bad_dimension", "non_finite"} <= reasons
