@@ -199,6 +199,7 @@ class _Robot:
     cap_joint: Any = None  # (ncap,) parent joint of each capsule's link (joint-state path)
     ends_joint: FloatArray | None = None  # (ncap, 2, 3) ends in joint frames (base folded in)
     source: str = ""  # "snapshot" or "joints": which ends `_ends_src` holds
+    views: Any = None  # its capsules' slices of the scene's (R, p, twist, time) arrays
 
 
 _CROSS_A = np.array([[1, 2, 0], [2, 0, 1]])
@@ -284,6 +285,9 @@ class CollisionScene:
         self._obj_L = np.zeros((n_obj, 6))
         self._ends_src = np.zeros((self._ncap, 2, 3))
         self._time = np.full(n_obj, math.inf)
+        for rob in self._robots:
+            sl = slice(rob.first, rob.first + len(rob.cap_link))
+            rob.views = (self._obj_R[sl], self._obj_p[sl], self._obj_L[sl], self._time[sl])
         self._fcl: list[fcl.CollisionObject | None] = []
         for _, c in caps:
             geom = fcl.Capsule(c.radius, float(np.linalg.norm(c.b - c.a)))
@@ -304,7 +308,6 @@ class CollisionScene:
         self._pts = np.zeros((npair, 2, 3))
         self._near = np.zeros(npair, dtype=bool)
         self._valid = np.zeros(npair, dtype=bool)
-        self._touch = np.zeros(n_obj, dtype=bool)
         for rob in self._robots:
             rob_rows = self._rows[rob.name]
             rob.row_pair = np.array([r.pair for r in rob_rows], dtype=np.intp)
@@ -318,6 +321,14 @@ class CollisionScene:
         self._pair_cap = ~self._pair_box
         self._pair_list = list(zip(self._pi.tolist(), self._pj.tolist(), self._pair_box.tolist(),
                                    strict=True))
+        # FCL narrow phase: the two objects of every capsule pair (None for capsule-box pairs), and
+        # which robot capsules each pair uses
+        self._pair_objs = [(self._fcl[i], self._fcl[k]) if not box else None
+                           for i, k, box in self._pair_list]
+        self._pair_caps = np.zeros((npair, self._ncap), dtype=bool)
+        for g, (i, k, _) in enumerate(self._pair_list):
+            self._pair_caps[g, [x for x in (i, k) if x < self._ncap]] = True
+        self._touch_caps = np.zeros(self._ncap, dtype=bool)
         self._cap_near = np.zeros(npair, dtype=bool)
         # broad phase: pair incidence (+1 at i, -1 at j), squared reach (cutoff + r_i + r_j)²
         self._incidence = np.zeros((npair, n_obj))
@@ -325,6 +336,9 @@ class CollisionScene:
         self._incidence[np.arange(npair), self._pj] = -1.0
         self._reach2 = (self.cutoff + self._bound[self._pi] + self._bound[self._pj]) ** 2
         self._gap = np.zeros((npair, 3))
+        nc = self._ncap
+        self._compute_views = (self._ends[:nc], self._obj_R[:nc].transpose(0, 2, 1), self._obj_p[:nc, None],
+                               self._ends[:, 0], self._ends[:, 1])
         self._sq = np.zeros(npair)
         bi = np.flatnonzero(self._pair_box)
         self._box_g = bi
@@ -518,15 +532,15 @@ class CollisionScene:
         if kin is None or rob.ends_joint is None:
             raise PhriError(f"robot {robot!r}: no model attached (CollisionScene.attach_model)")
         kin.update(q, dq)
-        sl = slice(rob.first, rob.first + len(rob.cap_link))
+        R, p, L, tm = rob.views
         if rob.source != "joints":
-            self._ends_src[sl] = rob.ends_joint
+            self._ends_src[rob.first: rob.first + len(rob.cap_link)] = rob.ends_joint
             rob.source = "joints"
         cj = rob.cap_joint
-        kin.R.take(cj, axis=0, out=self._obj_R[sl])
-        kin.p.take(cj, axis=0, out=self._obj_p[sl])
-        kin.v_local.take(cj, axis=0, out=self._obj_L[sl])
-        self._time[sl] = t
+        kin.R.take(cj, axis=0, out=R)
+        kin.p.take(cj, axis=0, out=p)
+        kin.v_local.take(cj, axis=0, out=L)
+        tm.fill(t)
         rob.t = t
 
     def update(self, states: Mapping[str, ModelSnapshot]) -> None:
@@ -577,11 +591,11 @@ class CollisionScene:
 
         Called by `update`; after `set_joint_state` of every robot, call it directly.
         """
-        ends, centre = self._ends, self._centre
-        nc = self._ncap
-        np.matmul(self._ends_src, self._obj_R[:nc].transpose(0, 2, 1), out=ends[:nc])
-        ends[:nc] += self._obj_p[:nc, None]
-        np.add(ends[:, 0], ends[:, 1], out=centre)
+        centre = self._centre
+        cap_ends, cap_RT, cap_p, e0, e1 = self._compute_views
+        np.matmul(self._ends_src, cap_RT, out=cap_ends)
+        cap_ends += cap_p
+        np.add(e0, e1, out=centre)
         centre *= 0.5
         near = self._near
         if self.broad_phase:
@@ -615,18 +629,17 @@ class CollisionScene:
         sel = near.nonzero()[0]
         if sel.size:
             self._place_capsules(sel)
-        fcl_objs = self._fcl
         req, res = self._request, self._result
         big = 1.7976931348623157e308
         distance = fcl.distance
-        pairs = self._pair_list
+        objs = self._pair_objs
         for g in sel.tolist():
-            i, k, is_box = pairs[g]
-            if is_box:
-                dist[g] = self._capsule_box(i, k, pts[g])
+            ab = objs[g]
+            if ab is None:
+                dist[g] = self._capsule_box(int(pi[g]), int(pj[g]), pts[g])
                 continue
             res.min_distance = big
-            dist[g] = distance(fcl_objs[i], fcl_objs[k], req, res)
+            dist[g] = distance(ab[0], ab[1], req, res)
             pts[g] = res.nearest_points
         np.less_equal(dist, self.cutoff, out=self._valid)
         self._valid &= near
@@ -675,11 +688,9 @@ class CollisionScene:
 
     def _place_capsules(self, sel: Any) -> None:
         """Set the FCL transforms of the robot capsules used by the pairs ``sel``."""
-        touch = self._touch
-        touch[:] = False
-        touch[self._pi[sel]] = True
-        touch[self._pj[sel]] = True
-        idx = touch[: self._ncap].nonzero()[0]
+        touch = self._touch_caps
+        np.logical_or.reduce(self._pair_caps[sel], axis=0, out=touch)
+        idx = touch.nonzero()[0]
         if idx.size == 0:
             return
         q = self._quat[: idx.size]
