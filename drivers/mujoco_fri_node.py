@@ -279,7 +279,12 @@ class DriverNode:
     def run(self, stop: StopFlag) -> int:
         """Run until stopped or the cycle bound; returns the exit code (0 ok)."""
         set_timer_slack()
-        pin_cpus(self.setup.entry.driver.cpu)
+        # Lockstep with polling: pin only this thread (after the session is open), so Zenoh's
+        # threads use any CPU: measured faster than all of them on the polling thread's CPU
+        # (2.3 against 2.0 times real time); blocking waits are faster with everything pinned.
+        threads_only = self.mode == "lockstep" and self.cell.timing.spin > 0.0
+        if not threads_only:
+            pin_cpus(self.setup.entry.driver.cpu)
         if self.mode == "realtime":  # lockstep holds the CPU: real-time throttling would stall it
             set_rt_priority(self.setup.entry.driver.rt_priority)
         scen = self.setup.scenario
@@ -292,6 +297,8 @@ class DriverNode:
         keys = self.setup.keys
         timing = self.cell.timing
         session = open_session(self.cell.driver_bus(self.setup.entry))
+        if threads_only:
+            pin_cpus(self.setup.entry.driver.cpu)
         state_pub = session.declare_publisher(keys.state, express=True)
         truth_pub = session.declare_publisher(keys.truth)
         inbox = Inbox(session, keys.command, capacity=64, keep_newest=False)

@@ -287,7 +287,12 @@ class ControllerNode:
     def run(self, stop: StopFlag) -> int:
         """Run until stopped; returns the exit code (0 ok)."""
         set_timer_slack()
-        pin_cpus(self.setup.entry.controller.cpu)
+        # Lockstep with polling: pin only this thread (after the session is open), so Zenoh's
+        # threads use any CPU: measured faster than all of them on the polling thread's CPU
+        # (2.3 against 2.0 times real time); blocking waits are faster with everything pinned.
+        threads_only = self.mode == "lockstep" and self.cell.timing.spin > 0.0
+        if not threads_only:
+            pin_cpus(self.setup.entry.controller.cpu)
         if self.mode == "realtime":  # lockstep holds the CPU: real-time throttling would stall it
             set_rt_priority(self.setup.entry.controller.rt_priority)
         self.warm_up()
@@ -295,6 +300,8 @@ class ControllerNode:
         timing = self.cell.timing
         bus = self.cell.controller_bus(self.setup.entry)
         session = open_session(bus)
+        if threads_only:
+            pin_cpus(self.setup.entry.controller.cpu)
         self._cmd_pub = session.declare_publisher(keys.command, express=True)
         self.client_id = str(session.info.zid()).encode()  # the driver binds its FRI session to it
         self._diag_pub = session.declare_publisher(keys.diag)
@@ -675,7 +682,8 @@ class ControllerNode:
             if res.diag.stopped:
                 flags |= DiagFlags.STOPPED
         for i, task in enumerate(ctrl.tasks):
-            enc.task_error[i] = float(np.linalg.norm(task._terms.error))
+            e = task._terms.error
+            enc.task_error[i] = math.sqrt(float(np.dot(e, e)))  # the 2-norm, as np.linalg.norm does it
         if ctrl.status.solver_failures != self._failures_seen:
             self._failures_seen = ctrl.status.solver_failures
             flags |= DiagFlags.SOLVER_FAILED
