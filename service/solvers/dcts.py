@@ -87,7 +87,8 @@ class RelaxedConfig(StrictModel):
         enabled: Use the fallback; False: raise `SolverError` at once.
         weight: Weight of the lowest-priority task's squared residual (times ``scaling_ratio``
             per level above), relative to the scaled acceleration energy.
-        qp: ProxSuite settings of the fallback problem.
+        qp: ProxSuite settings of the fallback problem (a last resort: a solve stalled within
+            1e-6 of feasibility and optimality is taken, ``ProxQPSettings.accept_primal``).
     """
 
     enabled: bool = True
@@ -194,7 +195,9 @@ class DCTSSolver(QPSolverBase):
         self.qp = DenseQP(n + p, self.m_eq, n + m + p, cfg.qp, "dcts")
         # The relaxed problem of a cycle without exact solution: tasks as weighted least squares.
         self.relaxed: DenseQP | None = (
-            DenseQP(n, 0, n + m, cfg.relaxed.qp, "dcts relaxed") if cfg.relaxed.enabled else None
+            DenseQP(n, 0, n + m, cfg.relaxed.qp, "dcts relaxed", last_resort=True)
+            if cfg.relaxed.enabled
+            else None
         )
         self.relaxed_active = False
         self._Wrow = np.zeros(self.m_eq)

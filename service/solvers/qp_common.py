@@ -26,7 +26,8 @@ cancel every push (App. A.3).
 
 This module provides the persistent ProxSuite wrapper (`DenseQP`), the stacking of the task and
 constraint rows into ``q̈_τ`` (`TaskBlock`, `ConstraintBlock`), the augmented dynamically
-consistent projectors (`AugmentedProjectors`) and the common solver skeleton (`QPSolverBase`).
+consistent projectors (`AugmentedProjectors`) and the common solver skeleton (`QPSolverBase`),
+which repairs constraint boxes that cannot all hold at once (`service.solvers.qp_repair`).
 """
 
 from __future__ import annotations
@@ -79,6 +80,19 @@ class ProxQPSettings(StrictModel):
             equalities (``Aᵀdy + Cᵀdz = 0`` exactly) and lowers a row with an infinite (or
             negative) lower bound passes as a certificate of a feasible problem
             (``docs/dcts.md`` §11).
+        accept_primal: A solve whose last attempt (after the cold retry and the recheck) ends at
+            ``max_iter`` with its primal residual (the largest bound violation, e.g. [rad/s²]) at
+            most this and its dual residual at most
+            ``accept_dual`` counts as solved (`DenseQP.inexact`); 0: never. Omitted: 1e-6 for
+            the problems whose failure has no finer fallback (``last_resort``: the weighted QP,
+            GHC, the strict hierarchy's first level, DCTS's relaxed problem, the repair of
+            conflicting boxes), never for the others (DCTS's exact problem first folds
+            dependent rows; a strict lower level keeps the level above). ProxSuite's
+            residual can stall far above ``eps_abs`` at a degenerate vertex with large
+            multipliers: a strongly convex, strictly feasible 7-variable problem with five joint
+            acceleration rows and two fence rows active (multipliers ~3e3) stayed at 8.5e-7 for
+            10000 iterations, whatever ``rho``, ``mu`` or the preconditioner.
+        accept_dual: See ``accept_primal``.
         rho: ProxSuite's proximal parameter (its default 1e-6 exceeds the smallest curvature of
             the scaled DCTS objective and made warm-started solves wander: up to hundreds of
             iterations and a false infeasibility verdict in a 2 s run; 1e-10: at most 9).
@@ -96,6 +110,35 @@ class ProxQPSettings(StrictModel):
     warm_start: bool = True
     cold_retry: bool = True
     recheck_infeasible: bool = True
+    accept_primal: float | None = Field(default=None, ge=0.0)
+    accept_dual: float | None = Field(default=None, ge=0.0)
+
+
+class RepairConfig(StrictModel):
+    """The fallback of a cycle whose constraint boxes cannot all hold at once (`qp_repair`).
+
+    Attributes:
+        enabled: Repair the boxes (False: a cycle with conflicting rows raises `SolverError`).
+        hard_constraints: Names of the constraints whose rows are never widened; omitted: every
+            joint-limit constraint. The torque rows are always hard.
+        tolerance: A soft row counts as violated when the repair's violation exceeds it
+            [task units/s²]; a smaller one is left to the solver's tolerance.
+        margin: Absolute widening past the repaired point [task units/s²].
+        margin_ratio: Extra widening as a fraction of the row's violation (keeps the widened
+            rows strictly satisfied at the repaired point, so that the solver does not meet an
+            almost single-point feasible set).
+        qp: ProxSuite settings of the repair QP; no warm start by default: its objective is
+            constant, so the previous solution with its multipliers has zero primal and dual
+            residuals for new boxes that still contain it, and ProxSuite (which does not test
+            complementarity) takes it after 0 iterations although a row it held has moved away.
+    """
+
+    enabled: bool = True
+    hard_constraints: list[str] | None = None
+    tolerance: float = Field(default=1e-7, gt=0.0)
+    margin: float = Field(default=1e-6, ge=0.0)
+    margin_ratio: float = Field(default=0.05, ge=0.0)
+    qp: ProxQPSettings = Field(default_factory=lambda: ProxQPSettings(max_iter=200, warm_start=False))
 
 
 class QPOptions(StrictModel):
@@ -113,6 +156,8 @@ class QPOptions(StrictModel):
         active_tolerance: A constraint row counts as active when it is within this distance of
             a bound [task units/s²].
         qp: ProxSuite settings.
+        repair: What a cycle does whose constraint boxes cannot all hold at once
+            (`service.solvers.qp_repair`).
     """
 
     torque_max: float | list[float] | None = None
@@ -120,6 +165,7 @@ class QPOptions(StrictModel):
     external_torque_in_tasks: bool = False
     active_tolerance: float = Field(default=1e-6, gt=0.0)
     qp: ProxQPSettings = Field(default_factory=ProxQPSettings)
+    repair: RepairConfig = Field(default_factory=RepairConfig)
 
     @field_validator("torque_max", "torque_min")
     @classmethod
@@ -247,6 +293,9 @@ except (ImportError, AttributeError, TypeError, ValueError):  # pragma: no cover
 
 _STATUS_OK = proxqp.QPSolverOutput.PROXQP_SOLVED
 _STATUS_PRIMAL_INFEASIBLE = proxqp.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE
+_STATUS_MAX_ITER = proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED
+LAST_RESORT_ACCEPT = 1e-6
+"""Primal and dual residual within which a last-resort QP takes a solve stalled at ``max_iter``."""
 _NO_CERTIFICATE = -1.0
 """``eps_primal_inf`` that turns ProxSuite's primal certificate test off (its threshold
 ``eps · max(‖dy‖, ‖dz‖)`` is then negative and ``‖Aᵀdy + Cᵀdz‖ <= threshold`` never holds)."""
@@ -272,6 +321,9 @@ class DenseQP:
         n_in: Number of inequality rows.
         settings: Solver options.
         name: Name used in error messages.
+        last_resort: The problem's failure has no finer fallback: a stalled solve within
+            `LAST_RESORT_ACCEPT` is taken unless the settings say otherwise
+            (``ProxQPSettings.accept_primal``).
 
     Attributes:
         x: Solution of the last successful solve, shape (n,).
@@ -282,9 +334,13 @@ class DenseQP:
             verdict).
         rechecks: Infeasibility verdicts rechecked so far; ``false_verdicts`` of them were
             solved by the recheck (ProxSuite's certificate was wrong).
+        inexact: Solves that stopped at ``max_iter`` within the acceptance residuals and were
+            taken (``ProxQPSettings.accept_primal``).
     """
 
-    def __init__(self, n: int, n_eq: int, n_in: int, settings: ProxQPSettings, name: str) -> None:
+    def __init__(
+        self, n: int, n_eq: int, n_in: int, settings: ProxQPSettings, name: str, *, last_resort: bool = False
+    ) -> None:
         if n < 1 or n_eq < 0 or n_in < 0:
             raise ShapeError(f"{name}: QP sizes must be n >= 1, n_eq >= 0, n_in >= 0, got {n, n_eq, n_in}")
         self.n, self.n_eq, self.n_in, self.name = n, n_eq, n_in, name
@@ -322,6 +378,15 @@ class DenseQP:
         self.retries = 0
         self.rechecks = 0
         self.false_verdicts = 0
+        self.inexact = 0
+        default = LAST_RESORT_ACCEPT if last_resort else 0.0
+        self._accept_primal = default if settings.accept_primal is None else settings.accept_primal
+        self._accept_dual = default if settings.accept_dual is None else settings.accept_dual
+
+    def _close(self, info: proxqp.Info) -> bool:
+        """True when a solve stopped at ``max_iter`` within the acceptance residuals."""
+        a = self._accept_primal
+        return bool(a > 0.0 and info.pri_res <= a and info.dua_res <= self._accept_dual)
 
     def reset(self) -> None:
         """Forget the warm start: the next `solve` initialises the solver again."""
@@ -381,6 +446,10 @@ class DenseQP:
                 status = info.status
                 if status == _STATUS_OK:
                     self.false_verdicts += 1
+            if status == _STATUS_MAX_ITER and self._close(info):
+                # The last attempt stalled within the acceptance residuals: take it.
+                status = _STATUS_OK
+                self.inexact += 1
         self.solve_us = (time.perf_counter() - start) * 1e6
         self.iterations = int(info.iter)
         if status != _STATUS_OK:
@@ -640,33 +709,44 @@ class AugmentedProjectors:
         self._tmp = np.zeros((nv, nv))
 
     def update(self, Js: Sequence[FloatArray], M_inv: FloatArray) -> None:
-        """Compute the projectors for the task Jacobians ``Js`` (highest priority first)."""
+        """Compute the projectors for the task Jacobians ``Js`` (highest priority first).
+
+        ``Js`` may hold fewer levels than ``dims``: the levels after them are left as they are
+        (`level` computes one later), ``N`` of the first of them is computed.
+        """
         self.rank_loss = False
-        last = len(self.dims) - 1
         for i, J in enumerate(Js):
-            N = self.N[i]
-            Jh = self.Jh[i]
-            if i == 0:
-                np.copyto(Jh, J)
-            else:
-                np.dot(J, N, out=Jh)
-            MiJhT = self._MiJhT[i]
-            np.dot(M_inv, Jh.T, out=MiJhT)
-            G = self.G[i]
-            np.dot(Jh, MiJhT, out=G)
-            sig, V = lapack.eigh(G)  # symmetric by construction, the lower triangle is read
-            self.sigma[i][:] = sig
-            self.V[i][:] = V
-            keep = self.keep[i]
-            np.greater(sig, self.threshold, out=keep)
-            if not keep.all():
-                self.rank_loss = True
-            if i < last:
-                # N_{i+1} = N_i - M⁻¹ Ĵᵀ Λ̂ Ĵ with Λ̂ the pseudo-inverse on the kept directions.
-                w = np.where(keep, 1.0 / np.where(keep, sig, 1.0), 0.0)
-                Lh = (V * w) @ V.T
-                np.dot(MiJhT @ Lh, Jh, out=self._tmp)
-                np.subtract(N, self._tmp, out=self.N[i + 1])
+            self.level(i, J, M_inv)
+
+    def level(self, i: int, J: FloatArray, M_inv: FloatArray) -> None:
+        """Compute level ``i`` (``Ĵᵢ``, ``Λ̂ᵢ⁻¹``, its eigen-decomposition) and ``N_{i+1}``.
+
+        Needs ``N[i]`` (levels ``0..i-1`` computed in this cycle); sets ``rank_loss`` when the
+        level loses a direction (`update` clears it first).
+        """
+        N = self.N[i]
+        Jh = self.Jh[i]
+        if i == 0:
+            np.copyto(Jh, J)
+        else:
+            np.dot(J, N, out=Jh)
+        MiJhT = self._MiJhT[i]
+        np.dot(M_inv, Jh.T, out=MiJhT)
+        G = self.G[i]
+        np.dot(Jh, MiJhT, out=G)
+        sig, V = lapack.eigh(G)  # symmetric by construction, the lower triangle is read
+        self.sigma[i][:] = sig
+        self.V[i][:] = V
+        keep = self.keep[i]
+        np.greater(sig, self.threshold, out=keep)
+        if not keep.all():
+            self.rank_loss = True
+        if i < len(self.dims) - 1:
+            # N_{i+1} = N_i - M⁻¹ Ĵᵀ Λ̂ Ĵ with Λ̂ the pseudo-inverse on the kept directions.
+            w = np.where(keep, 1.0 / np.where(keep, sig, 1.0), 0.0)
+            Lh = (V * w) @ V.T
+            np.dot(MiJhT @ Lh, Jh, out=self._tmp)
+            np.subtract(N, self._tmp, out=self.N[i + 1])
 
     def pinv_inertia(self, i: int) -> FloatArray:
         """``Λ̂ᵢ`` (pseudo-inverse of ``Λ̂ᵢ⁻¹`` on its non-singular directions), a new array."""
@@ -697,6 +777,10 @@ class QPSolverBase(Solver):
         torque_active: Per joint, 1 where a torque limit is active in the last solution.
         qp_us: ProxSuite time of the last cycle (all QPs) [µs].
         solve_us: Wall time of the last `solve` (tasks, constraints, QPs, result) [µs].
+        repair: The repair of conflicting constraint boxes (`service.solvers.qp_repair`), None
+            when disabled or without constraint rows.
+        repairing: True while the last cycle needed the repair (the next one repairs first).
+        repaired_cycles: Cycles solved on repaired boxes so far.
 
     Raises:
         ShapeError: If a task or constraint was built for another number of joints.
@@ -736,6 +820,16 @@ class QPSolverBase(Solver):
         self._v = np.zeros(max(n, self.rows.m))
         self._gap_lo = np.zeros(max(n, self.rows.m))
         self._gap_hi = np.zeros(max(n, self.rows.m))
+        # The repair of conflicting boxes (imported here: qp_repair builds on this module).
+        from service.solvers.qp_repair import BoxRepair
+
+        self.repair: BoxRepair | None = (
+            BoxRepair(nv, self.rows.constraints, self.rows.slices, options.repair, self.name)
+            if options.repair.enabled and self.rows.m
+            else None
+        )
+        self.repairing = False
+        self.repaired_cycles = 0
 
     def solve(self, snap: ModelSnapshot, t: float, dt: float, tau_ext: FloatArray) -> SolverResult:
         """Compute the torque for this cycle.
@@ -768,7 +862,7 @@ class QPSolverBase(Solver):
         np.subtract(self.tau_min, self._h, out=self.tau_lo)
         np.subtract(self.tau_max, self._h, out=self.tau_hi)
         self.qp_us = 0.0
-        ddq = self._solve_qp(snap, t, dt)
+        ddq = self._solve_with_repair(snap, t, dt)
         np.copyto(self.ddq_tau, ddq)
         # τ = M q̈_τ + ν + g; the prediction adds the external torque's acceleration.
         np.dot(snap.M, ddq, out=res.tau)
@@ -779,6 +873,48 @@ class QPSolverBase(Solver):
         self._mark_active(snap, ddq)
         self.solve_us = (time.perf_counter() - start) * 1e6
         return res
+
+    def _solve_with_repair(self, snap: ModelSnapshot, t: float, dt: float) -> FloatArray:
+        """`_solve_qp`, on repaired boxes when the constraint rows cannot all hold (`qp_repair`).
+
+        While the last cycle needed a repair, the boxes are repaired before the solve (a
+        conflict lasts hundreds of cycles; a solve that fails first costs its full iteration
+        limit). Otherwise a failed solve is followed by a repair and, if a box was widened, a
+        second solve; if the rows can all hold, the failure stands.
+        """
+        rep = self.repair
+        if rep is None:
+            return self._solve_qp(snap, t, dt)
+        repaired = False
+        if self.repairing:
+            repaired = self._repair_boxes(snap)
+            self.repairing = repaired
+        try:
+            return self._solve_qp(snap, t, dt)
+        except SolverError as exc:
+            if repaired or not self._repair_boxes(snap):
+                raise
+            self.repairing = True
+            self.result.diag.events.append(f"{self.name}: constraint boxes repaired after: {exc}")
+            return self._solve_qp(snap, t, dt)
+
+    def _repair_boxes(self, snap: ModelSnapshot) -> bool:
+        rep = self.repair
+        if rep is None:  # pragma: no cover - guarded by the caller
+            return False
+        rows = self.rows
+        try:
+            widened = rep.repair(snap.M, self.tau_lo, self.tau_hi, rows.J, rows.lo, rows.hi)
+        finally:
+            self.qp_us += rep.qp.solve_us
+            self.result.diag.iterations += rep.qp.iterations
+        if widened:
+            self.repaired_cycles += 1
+            self.result.diag.events.append(
+                f"{self.name}: constraint rows conflict: {int(rep.widened.sum())} soft rows widened by up "
+                f"to {float(rep.violation.max()):.3g}"
+            )
+        return widened
 
     @abstractmethod
     def _solve_qp(self, snap: ModelSnapshot, t: float, dt: float) -> FloatArray:

@@ -85,7 +85,7 @@ class WeightedQPSolver(QPSolverBase):
         default = cfg.weight_ratio ** -np.arange(k, dtype=float)
         self.weights = task_weights("qp_weighted", cfg.weights, k, default)
         self.damping = broadcast_values("regularization.damping", cfg.regularization.damping, nv, 0.0)
-        self.qp = DenseQP(nv, 0, nv + self.rows.m, cfg.qp, "qp_weighted")
+        self.qp = DenseQP(nv, 0, nv + self.rows.m, cfg.qp, "qp_weighted", last_resort=True)
         self._Wr = np.zeros(self.task_rows.m)
         self._WJ = np.zeros((self.task_rows.m, nv))
         for i, sl in enumerate(self.task_rows.slices):

@@ -251,7 +251,8 @@ def test_infeasible_problem_raises_and_the_solver_recovers(
     box = FixedBox("contradiction", e0, [1.0, -2.0], [2.0, -1.0])
     tasks = stack(1)
     set_commands(tasks, rng)
-    solver = DCTSSolver(7, tasks, [box])
+    # Without the repair of conflicting boxes (tests/solvers/test_qp_repair.py has it on).
+    solver = DCTSSolver(7, tasks, [box], config=DCTSConfig.model_validate({"repair": {"enabled": False}}))
     q, dq = random_state(model, rng)
     snap = model.update(q, dq)
     with pytest.raises(SolverError, match="not solved"):

@@ -9,6 +9,7 @@ from solver_doubles import FixedBox, FrameTask, random_state
 from service.errors import ConfigError, SolverError
 from service.model.robot_model import RobotModel
 from service.solvers.qp_common import (
+    LAST_RESORT_ACCEPT,
     AugmentedProjectors,
     ConstraintBlock,
     DenseQP,
@@ -244,3 +245,35 @@ def test_recheck_keeps_a_certified_infeasible_problem_infeasible() -> None:
     with pytest.raises(SolverError, match="not solved"):
         qp.solve()
     assert qp.false_verdicts == 0
+
+
+def test_a_stalled_solve_within_the_acceptance_residuals_is_taken() -> None:
+    def problem(settings: ProxQPSettings) -> DenseQP:
+        qp = DenseQP(3, 0, 3, settings, "stalled")
+        qp.H[:] = np.diag([1.0, 100.0, 1e4])
+        qp.g[:] = [-5.0, 3.0, -1e3]
+        qp.C[:] = np.eye(3)
+        qp.l[:] = 0.0
+        qp.u[:] = 0.01
+        return qp
+
+    loose = problem(ProxQPSettings(max_iter=1, warm_start=False, accept_primal=1e3, accept_dual=1e6))
+    x = loose.solve()
+    assert loose.inexact == 1
+    assert np.isfinite(x).all()
+    off = problem(ProxQPSettings(max_iter=1, warm_start=False, accept_primal=0.0, accept_dual=0.0))
+    with pytest.raises(SolverError, match="MAX_ITER"):
+        off.solve()
+    assert off.inexact == 0
+    # Converged solves are never counted: the known solution clip(-g/H, 0, 0.01).
+    exact = problem(ProxQPSettings())
+    np.testing.assert_allclose(exact.solve(), [0.01, 0.0, 0.01], atol=1e-8)
+    assert exact.inexact == 0
+
+
+def test_last_resort_problems_accept_by_default() -> None:
+    tight = ProxQPSettings()
+    assert DenseQP(2, 0, 0, tight, "plain")._accept_primal == 0.0
+    assert DenseQP(2, 0, 0, tight, "last", last_resort=True)._accept_primal == LAST_RESORT_ACCEPT
+    off = ProxQPSettings(accept_primal=0.0, accept_dual=0.0)
+    assert DenseQP(2, 0, 0, off, "off", last_resort=True)._accept_primal == 0.0
