@@ -31,6 +31,18 @@ objective of the null-space level ("the least important task must be a joint spa
 only shapes the null space of all tasks and never biases them; it has nothing left to do when the
 stack already ends with a joint-space task. IWIS tasks use the projected inertia ``Λ̂ᵢ`` like the
 augmented projector solver.
+
+**Solved in q̈_τ.** Objective and rows depend on ``x`` only through ``q̈_τ = B x``, and ``B`` maps
+onto all of ``R^{nv}`` (the levels' ranges, the null-space level included, add up to the joint
+space: a direction a level drops stays in the projectors below it). The QP above is therefore the
+same problem as the ``nv``-variable QP
+
+    min   Σᵢ wᵢ ‖Pᵢ (Jᵢ q̈_τ - rᵢ)‖² + w₀ ‖P₀ (J_r q̈_τ - r_r)‖²   s.t. the rows of eq. 4.13c-d
+
+with ``P₀`` the projector onto ``range(J_r J̄̂₀)`` (zero when the null-space level keeps no
+direction), which is what `GHCSolver` solves: 7 variables instead of ``Σ dim + nv`` (17 for a tcp
+task and a posture), no ``B`` to build, and the same rows as the other QP solvers. The level
+form is kept in the tests as the reference (``tests/solvers/test_ghc.py``: ``level_form``).
 """
 
 from __future__ import annotations
@@ -115,97 +127,109 @@ class GHCSolver(QPSolverBase):
         self.has_reg = reg.kind != "none"
         tb = self.task_rows
         mt = tb.m
-        # Rows: the tasks, then the regularisation of the null-space level (if any).
+        # Rows of the objective: the tasks, then the regularisation of the null-space level (if any).
         self.m = mt + (n if self.has_reg else 0)
-        self._slices = [*tb.slices] + ([slice(mt, mt + n)] if self.has_reg else [])
         # The projectors of the tasks and of the null space left by all of them.
         self.projectors = AugmentedProjectors(n, [t.dim for t in self.tasks] + [n], cfg.rank_threshold)
-        self.nx = mt + n
-        self.qp = DenseQP(self.nx, 0, n + self.rows.m, cfg.qp, "ghc")
-        self.B = np.zeros((n, self.nx))  # q̈_τ = B x = [J̄̂₁ … J̄̂_k  J̄̂₀] x
-        self._J = np.zeros((self.m, n))
-        self._E = np.zeros((self.m, self.nx))  # stacked Pᵢ Jᵢ B
-        self._WE = np.zeros((self.m, self.nx))
-        self._r = np.zeros(self.m)
-        self._Wr = np.zeros(self.m)
+        self.nx = n
+        self.qp = DenseQP(n, 0, n + self.rows.m, cfg.qp, "ghc", last_resort=True)
+        self._J = np.zeros((self.m, n))  # stacked Pᵢ Jᵢ (and P₀ J_r)
+        self._r = np.zeros(self.m)  # stacked Pᵢ rᵢ (and P₀ r_r)
+        self._WJ = np.zeros((self.m, n))
+        self._w = np.zeros(self.m)
         for i, sl in enumerate(tb.slices):
-            self._Wr[sl] = self.weights[i]
+            self._w[sl] = self.weights[i]
         if self.has_reg:
-            self._Wr[mt:] = reg.weight
-            if reg.kind != "mt":
-                self._J[mt:] = np.eye(n)
-        self.acc = np.zeros(n)
+            self._w[mt:] = reg.weight
+        self._Jr = np.zeros((n, n))  # J_r of the regularisation (QP-MD / QP-MA: I)
+        if self.has_reg and reg.kind != "mt":
+            self._Jr[:] = np.eye(n)
+        self._rr = np.zeros(n)
+        self._B0 = np.zeros((n, n))
+        self._Ar = np.zeros((n, n))
+        self._AAt = np.zeros((n, n))
         self._eye = np.eye(n)
-        self._MiJhT = [np.zeros((n, t.dim)) for t in self.tasks] + [np.zeros((n, n))]
-        self._cols = [np.zeros((n, t.dim)) for t in self.tasks] + [np.zeros((n, n))]
+        self._js = [self.task_rows.J[sl] for sl in tb.slices]  # views of the rows
+        self._null_level = False
 
     def _solve_qp(self, snap: ModelSnapshot, t: float, dt: float) -> FloatArray:
         cfg = self.config
         tb = self.task_rows
         tb.update(snap, t, self.a_ext, cfg.external_torque_in_tasks, resolve_iwis=False)
-        k, mt = self.k, tb.m
-        J, r = self._J, self._r
-        J[:mt] = tb.J
-        reg = cfg.regularization
-        if self.has_reg:
-            if reg.kind == "mt":
-                J[mt:] = snap.M
-                r[mt:] = snap.nu
-                if reg.torque_offset == "none":
-                    r[mt:] += snap.g
-                np.negative(r[mt:], out=r[mt:])
-            elif reg.kind == "md":
-                np.multiply(self.damping, snap.dq, out=r[mt:])
-                np.negative(r[mt:], out=r[mt:])
-            else:
-                r[mt:] = 0.0
+        k, mt, n = self.k, tb.m, self.nv
         proj = self.projectors
-        proj.update([*(tb.J[sl] for sl in tb.slices), self._eye], snap.M_inv)
+        proj.update(self._js, snap.M_inv)
+        # The null-space level has directions only when the tasks leave some (not after a
+        # posture of full rank, for example): skipped otherwise.
+        self._null_level = self.has_reg and sum(int(kp.sum()) for kp in proj.keep[:k]) < n
+        if self._null_level:
+            proj.level(k, self._eye, snap.M_inv)
         if tb.any_iwis:
             for i in range(k):
                 if tb.iwis[i]:
                     tb.iwis_acceleration(i, proj.G[i])
             np.subtract(tb.ddx, tb.drift, out=tb.target)
+        J, r = self._J, self._r
+        J[:mt] = tb.J
         r[:mt] = tb.target
-        Mi = snap.M_inv
-        B = self.B
-        # Level i acts through its dynamically consistent inverse J̄̂ᵢ = M⁻¹ Ĵᵢᵀ Λ̂ᵢ on its
-        # non-singular directions (the null-space level is a level with J = I): its variable is a
-        # task acceleration, the diagonal Hessian blocks are projectors (well conditioned), and no
-        # numerically null column reaches ProxSuite's equilibration.
-        for i, sl in enumerate([*tb.slices, slice(mt, mt + self.nv)]):
-            np.dot(Mi, proj.Jh[i].T, out=self._MiJhT[i])
-            np.dot(self._MiJhT[i], proj.pinv_inertia(i), out=self._cols[i])
-            B[:, sl] = self._cols[i]
-        qp = self.qp
-        E = self._E
-        np.dot(J, B, out=E)
+        # Level i's objective ‖Pᵢ (Jᵢ q̈_τ - rᵢ)‖²: Pᵢ = I unless the level lost directions.
         for i, sl in enumerate(tb.slices):
             keep = proj.keep[i]
             if not keep.all():
                 V = proj.V[i] * keep  # P = V_keep V_keepᵀ
                 P = V @ V.T
-                E[sl] = P @ E[sl]
+                J[sl] = P @ J[sl]
                 r[sl] = P @ r[sl]
         if self.has_reg:
-            # The regularisation is measured where the null-space level reaches: range(J_r B₀).
-            Ar = J[mt:] @ B[:, mt:]
-            w, V = lapack.eigh(Ar @ Ar.T)
-            V = V * (w > 1e-10 * float(np.einsum("ij,ij->", J[mt:], J[mt:])))
-            P = V @ V.T
-            E[mt:] = P @ E[mt:]
-            r[mt:] = P @ r[mt:]
-        np.multiply(E, self._Wr[:, None], out=self._WE)
-        np.dot(E.T, self._WE, out=qp.H)
+            self._regularization_rows(snap, J[mt:], r[mt:])
+        qp = self.qp
+        WJ = self._WJ
+        np.multiply(J, self._w[:, None], out=WJ)
+        np.dot(J.T, WJ, out=qp.H)
         qp.H *= 2.0
-        np.dot(self._WE.T, r, out=qp.g)
+        np.dot(r, WJ, out=qp.g)
         qp.g *= -2.0
         if cfg.proximal:
-            qp.H[np.diag_indices(self.nx)] += 2.0 * cfg.proximal
-        self._fill_inequalities(qp, self.B, snap.M)
+            qp.H[np.diag_indices(n)] += 2.0 * cfg.proximal
+        self._fill_inequalities(qp, None, snap.M)
         x = qp.solve()
         self.qp_us += qp.solve_us
         self.result.diag.iterations += qp.iterations
-        np.dot(self.B, x, out=self.acc)
-        tb.effective_scaling(self.acc, self.result.diag.scaling)
-        return self.acc
+        tb.effective_scaling(x, self.result.diag.scaling)
+        return x
+
+    def _regularization_rows(self, snap: ModelSnapshot, Jo: FloatArray, ro: FloatArray) -> None:
+        """``P₀ J_r`` and ``P₀ r_r`` into ``Jo`` / ``ro``: the regularisation where the null level reaches.
+
+        ``P₀`` is the orthogonal projector onto ``range(J_r J̄̂₀)``, the directions the null-space
+        level (``J = I``, projector ``N_{k+1}``) moves ``J_r q̈_τ`` in; nothing when that level
+        kept no direction (a stack that ends with a joint-space task).
+        """
+        proj = self.projectors
+        k = self.k
+        if not self._null_level or not proj.keep[k].any():
+            Jo[:] = 0.0
+            ro[:] = 0.0
+            return
+        reg = self.config.regularization
+        Jr, rr = self._Jr, self._rr
+        if reg.kind == "mt":
+            Jr[:] = snap.M
+            np.copyto(rr, snap.nu)
+            if reg.torque_offset == "none":
+                rr += snap.g
+            np.negative(rr, out=rr)
+        elif reg.kind == "md":
+            np.multiply(self.damping, snap.dq, out=rr)
+            np.negative(rr, out=rr)
+        else:
+            rr[:] = 0.0
+        # J̄̂₀ = M⁻¹ Ĵ₀ᵀ Λ̂₀ on the kept directions; A_r = J_r J̄̂₀.
+        np.dot(proj._MiJhT[k], proj.pinv_inertia(k), out=self._B0)
+        np.dot(Jr, self._B0, out=self._Ar)
+        np.dot(self._Ar, self._Ar.T, out=self._AAt)
+        w, V = lapack.eigh(self._AAt)
+        V = V * (w > 1e-10 * float(np.einsum("ij,ij->", Jr, Jr)))
+        P = V @ V.T
+        np.dot(P, Jr, out=Jo)
+        np.dot(P, rr, out=ro)

@@ -38,6 +38,7 @@ from service.solvers.qp_common import (
     QPSolverBase,
     RegularizationConfig,
     broadcast_values,
+    eigvalsh,
     regularization_terms,
 )
 from service.solvers.singular import SingularityConfig
@@ -75,6 +76,9 @@ class StrictQPSolver(QPSolverBase):
         levels: One persistent QP per level (tasks, then the regularisation if any).
         degenerate_levels: Count of lower levels that failed and kept the solution of the level
             above (see the module docstring).
+        skipped_levels: Count of levels not solved because a joint-space task of full column
+            rank above them (e.g. a joint posture) leaves them a single feasible point, the
+            solution of its level.
     """
 
     name = "qp_strict"
@@ -95,12 +99,20 @@ class StrictQPSolver(QPSolverBase):
         tb = self.task_rows
         self.levels: list[DenseQP] = []
         for i, sl in enumerate(tb.slices):
-            self.levels.append(DenseQP(n, sl.start, n + m, cfg.qp, f"qp_strict level {i + 1}"))
+            # Only the first level's failure has no fallback (a lower level keeps the one above).
+            self.levels.append(
+                DenseQP(n, sl.start, n + m, cfg.qp, f"qp_strict level {i + 1}", last_resort=i == 0)
+            )
         if cfg.regularization.kind != "none":
             self.levels.append(DenseQP(n, tb.m, n + m, cfg.qp, "qp_strict regularisation"))
         for qp in self.levels:
             qp.A[:] = 0.0
         self.degenerate_levels = 0
+        # Tasks that can fix q̈_τ alone (dim >= nv, e.g. a joint posture): when their Jacobian
+        # has full column rank the levels below have a single feasible point and are skipped.
+        self._spanning = [t.dim >= nv for t in self.tasks]
+        self._JtJ = np.zeros((n, n))
+        self.skipped_levels = 0
 
     def _solve_qp(self, snap: ModelSnapshot, t: float, dt: float) -> FloatArray:
         cfg = self.config
@@ -144,5 +156,15 @@ class StrictQPSolver(QPSolverBase):
                 break
             self.qp_us += qp.solve_us
             diag.iterations += qp.iterations
+            if lvl < k and self._spanning[lvl] and lvl + 1 < len(self.levels) and self._full_rank(J):
+                # J q̈_τ = J q̈* has the single solution q̈*: the levels below cannot change it.
+                self.skipped_levels += len(self.levels) - lvl - 1
+                break
         tb.effective_scaling(x, diag.scaling)
         return x
+
+    def _full_rank(self, J: FloatArray) -> bool:
+        """True when ``J`` (k >= nv rows) has full column rank (well conditioned)."""
+        JtJ = self._JtJ
+        np.dot(J.T, J, out=JtJ)
+        return bool(eigvalsh(JtJ)[0] > 1e-9 * float(JtJ.trace()))
