@@ -190,6 +190,8 @@ def test_malformed_messages_are_rejected_and_counted(tmp_path, mode):
         drv = start("driver", ["driver", str(cell)], tmp_path)
         ctl = start("controller", ["controller", str(cell)], tmp_path)
         assert wait_for(_driver_commanding(s, 50), timeout=60), drv.log() + ctl.log()
+        # the client's own link to the controller is up (peers do not forward): the states reach it
+        assert wait_for(lambda: _status(s, "controller"), timeout=30), ctl.log()
         cmd_pub = s.declare_publisher("cell/iiwa/fri/command")
         state_pub = s.declare_publisher("cell/iiwa/fri/state")
         for payload in bad.values():
@@ -207,7 +209,8 @@ def test_malformed_messages_are_rejected_and_counted(tmp_path, mode):
             return pred
 
         assert wait_for(counted("driver", dict.fromkeys(bad, 3)), timeout=30), drv.log()
-        assert wait_for(counted("controller", as_state), timeout=30), ctl.log()
+        assert wait_for(counted("controller", as_state), timeout=30), (
+            f"controller rejected {(_status(s, 'controller') or {}).get('decode')}\n{ctl.log()}")
         assert drv.alive() and ctl.alive()
         # nothing malformed reached the robot, and the session runs on the real commands
         st = wait_for(_driver_commanding(s), timeout=30)
