@@ -345,7 +345,7 @@ def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, 
 
 def write_cell(tmp: Path, scenario: Path, solver: dict[str, Any], mode: str, drv_cpu: int | None,
                ctl_cpu: int | None, spin: float, tag: str, rt: int | None = None, lead: float = 0.0,
-               controller_rt: bool = True, stack: str = "two") -> Path:
+               controller_rt: bool = True, stack: str = "two", lowlatency: bool = False) -> Path:
     sc = yaml.safe_load(scenario.read_text(encoding="utf-8"))
     sc["robot"] = str((scenario.parent / sc["robot"]).resolve())
     sc["controller"]["solver"] = solver
@@ -375,6 +375,8 @@ def write_cell(tmp: Path, scenario: Path, solver: dict[str, Any], mode: str, drv
     cell = {"name": "bench", "timing": {"mode": mode, "spin": spin, "spin_lead": lead},
             "robots": [{"name": "iiwa", "scenario": str(sc_path), "driver": drv, "controller": ctl}],
             "monitor": {"enabled": False}}
+    if lowlatency:
+        cell["bus"] = {"lowlatency": True}
     path = tmp / f"cell_{tag}.yaml"
     path.write_text(yaml.safe_dump(cell, sort_keys=False), encoding="utf-8")
     return path
@@ -461,6 +463,7 @@ def main() -> int:
                     help="comma-separated: none, split, same, split-spin, same-spin, split-lead "
                          "(each with an optional -rt or -drt)")
     ap.add_argument("--lead", type=float, default=LEAD, help="timing.spin_lead of split-lead placements [s]")
+    ap.add_argument("--lowlatency", action="store_true", help="the cells use Zenoh's low-latency transport")
     ap.add_argument("--lockstep-cycles", type=int, default=5000)
     ap.add_argument("--lockstep-placements", default="split,same", help="placements of the lockstep runs")
     ap.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
@@ -483,7 +486,7 @@ def main() -> int:
             tag = f"rt_{placement}_{solver}"
             cell = write_cell(tmp, a.scenario, {"kind": solver}, "realtime", drv_cpu, ctl_cpu, spin, tag, rt,
                               placement_lead(placement, a.lead), controller_rt=not placement.endswith("-drt"),
-                              stack=a.stack)
+                              stack=a.stack, lowlatency=a.lowlatency)
             err = check_scenario(cell)
             if err:
                 results["realtime"][f"{placement}/{solver}"] = {"skipped": err[-300:]}
@@ -498,7 +501,7 @@ def main() -> int:
         for solver in solvers:
             tag = f"ls_{placement}_{solver}"
             cell = write_cell(tmp, a.scenario, {"kind": solver}, "lockstep", drv_cpu, ctl_cpu, spin, tag, rt,
-                              stack=a.stack)
+                              stack=a.stack, lowlatency=a.lowlatency)
             if check_scenario(cell):
                 results["lockstep"][f"{placement}/{solver}"] = {"skipped": True}
                 continue
