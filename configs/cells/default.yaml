@@ -10,24 +10,29 @@ timing:
   stale_timeout: 0.02     # the controller reports a state gap longer than 20 ms
   heartbeat_period: 0.02
   heartbeat_timeout: 0.25
+  spin: 0.0004            # the driver polls 0.4 ms for the reply, then blocks (a SCHED_FIFO process that
+                          # polls nearly all the time is stalled by the kernel's real-time throttling)
+  spin_lead: 0.0003       # the controller polls from 0.3 ms before each state is due, sleeps otherwise
 bus:
   connect_timeout_ms: 1000
+  lowlatency: true        # Zenoh's low-latency transport (every process of the cell reads this file)
 robots:
   - name: iiwa
     scenario: ../scenarios/demo_posture_push.yaml
-    # Placement (measured with tools/bench_cell.py on a 2-vCPU VM): driver and controller on the
-    # same CPU under SCHED_FIFO. They take turns within a cycle (state -> compute -> reply ->
-    # physics step), so one CPU suffices, and each hand-off is a switch on that CPU instead of a
-    # wake-up of an idle vCPU (~100 µs more per hop on a VM). SCHED_FIFO keeps other work off
-    # them; without the privilege the processes warn and run normally (realtime mode only).
-    # With a controller that computes more than ~half a period, split them: cpu [0] / [1].
+    # Placement (measured with tools/bench_cell.py on the 2-vCPU VM, see configs/cells/README.md):
+    # driver and controller on CPUs of their own under SCHED_FIFO (other work cannot preempt
+    # them; without the privilege they warn and run normally). Sharing one CPU makes each hand-off
+    # cheap but runs the controller with caches the driver just used (its compute 2-2.5x slower);
+    # a controller that sleeps between states also computes ~20-40 % slower than a polling one,
+    # hence the short poll before each state (timing.spin_lead) — a SCHED_FIFO process must not
+    # poll all the time (the kernel's real-time throttling stalls it for 50 ms every second).
     driver:
       listen: [tcp/127.0.0.1:7447]
       cpu: [0]
       rt_priority: 10
     controller:
       listen: [tcp/127.0.0.1:7448]
-      cpu: [0]
+      cpu: [1]
       rt_priority: 10
     diag_every: 10        # diagnostics at 100 Hz
     truth_every: 10       # ground truth at 100 Hz (evaluation only)

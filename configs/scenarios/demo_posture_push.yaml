@@ -39,3 +39,10 @@ controller:
     - kind: joint_damping
       name: damping
       damping: 5.0
+  constraints:
+    # The iiwa 14's hardware position limits less 5°, its hardware velocities and 300°/s²:
+    # Saturation in Joint Space keeps every joint inside them, pushes and session restarts included.
+    - kind: joint_limits
+      name: joint_limits
+      position_margin: {deg: 5}
+      acceleration_max: {deg: [300, 300, 300, 300, 300, 300, 300]}
