@@ -211,12 +211,7 @@ def test_reusing_decoders_accept_and_reject_exactly_like_the_functions():
         assert got == want, (data, want, got)
         reasons.add(got)
         if ref is not None:
-            for field in MonitoringMessage.__slots__:
-                a, b = getattr(ref, field), getattr(msg, field)
-                if isinstance(a, np.ndarray):
-                    np.testing.assert_array_equal(a, b)
-                else:
-                    assert a == b and type(a) is type(b), field
+            _same_monitoring(ref, msg)
     assert {"ok", "truncated", "bad_length", "bad_magic", "bad_version", "bad_type", "bad_robot",
             "bad_dimension", "bad_enum", "bad_value", "non_finite"} <= reasons
 
