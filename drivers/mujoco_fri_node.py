@@ -66,6 +66,8 @@ from service.bus.session import close_session, open_session, undeclare
 from service.config.cell import CellConfig, Mode, RobotSetup
 from service.errors import PhriError, SimulationDiverged
 from service.model.snapshot import FloatArray
+from service.nodes.gc_guard import GcGuard
+from service.nodes.host_tuning import log_advice
 from service.nodes.process import StopFlag, pin_cpus, set_rt_priority, set_timer_slack, sleep_until
 from service.nodes.stats import TimingLog, write_exit_files
 from service.scenario.recording import Recording
@@ -215,6 +217,7 @@ class DriverNode:
         self.wall_first_active = math.nan
         self.wall_end = math.nan
         self.counters = DriverCounters()
+        self.gc = GcGuard()
         self.stats = DecodeStats()
         self.latency = TimingLog(keep_all=latency_log is not None)
         self.robot = MujocoFriRobot(setup.robot, setup.scenario.sim, seed=setup.scenario.seed)
@@ -271,6 +274,7 @@ class DriverNode:
             "robot_counters": dict(self.robot.counters),
             "controller": self._controller.name,
             "events": [f"{t:.3f} {k}: {d}" for t, k, d in self.robot.events[-10:]],
+            "gc": self.gc.summary(),
             "errors": c.errors[-10:],
         }
 
@@ -287,6 +291,7 @@ class DriverNode:
             pin_cpus(self.setup.entry.driver.cpu)
         if self.mode == "realtime":  # lockstep holds the CPU: real-time throttling would stall it
             set_rt_priority(self.setup.entry.driver.rt_priority)
+            log_advice(log)
         scen = self.setup.scenario
         q0 = np.array(scen.initial.q, dtype=float)
         dq0 = None if scen.initial.dq is None else np.array(scen.initial.dq, dtype=float)
@@ -309,6 +314,7 @@ class DriverNode:
         truth_enc = TruthEncoder(self.setup.id, robot.n)
         log.info("driver %s up: %s mode, dt %.4g s, listening on %s", self.setup.entry.name, self.mode,
                  self.dt, self.cell.driver_bus(self.setup.entry).listen)
+        self.gc.freeze()
         code = 0
         try:
             if self.mode == "lockstep":
@@ -340,6 +346,7 @@ class DriverNode:
             inbox.close()
             undeclare(state_pub, truth_pub)
             close_session(session)
+            self.gc.close()
             log.info("driver %s stopped (%s): %s", self.setup.entry.name, stop.name or "done",
                      {k: v for k, v in self.status().items() if k in ("cycles", "missed", "session_state")})
         return code

@@ -55,6 +55,7 @@ from service.control.velocity import VelocityEstimator
 from service.errors import ConfigError
 from service.model.robot_model import RobotModel
 from service.model.snapshot import ModelSnapshot
+from service.nodes.gc_guard import GcGuard
 from service.nodes.process import StopFlag, pin_cpus, set_rt_priority, set_timer_slack
 from service.nodes.stats import TimingLog, write_exit_files
 
@@ -137,6 +138,7 @@ class GeometryNode:
         self.last_seq = -1
         self._compute_max = 0.0
         self.errors: list[str] = []
+        self.gc = GcGuard()
         self._queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
 
     # ------------------------------------------------------------------ status
@@ -157,6 +159,7 @@ class GeometryNode:
             "robots": {n: {"seq": rs.seq, "t": rs.t, "rows": rs.encoder.m, "published": rs.published}
                        for n, rs in self.robots.items()},
             "decode": {"accepted": self.stats.accepted, "rejected": dict(self.stats.rejected)},
+            "gc": self.gc.summary(),
             "errors": self.errors[-10:],
         }
 
@@ -177,6 +180,7 @@ class GeometryNode:
             rs.publisher = session.declare_publisher(rs.setup.keys.critical_points, express=True)
         presence = Presence(session, cell_process(self.cell.name, "geometry"), self.status,
                             heartbeat_period=timing.heartbeat_period)
+        self.gc.freeze()
         log.info("geometry up: %s mode, %d robots, %d pairs, rate %.0f Hz", self.mode, len(self.robots),
                  self.scene.pair_count, self.cfg.rate_hz)
         code = 0
@@ -192,6 +196,7 @@ class GeometryNode:
             presence.close()
             undeclare(*subs, *(rs.publisher for rs in self.robots.values()))
             close_session(session)
+            self.gc.close()
             log.info("geometry stopped (%s) after %d cycles", stop.name or "done", self.cycles)
         return code
 

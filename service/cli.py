@@ -88,6 +88,36 @@ def _cmd_certs(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_host(args: argparse.Namespace) -> int:
+    import json
+
+    from service.nodes import host_tuning as ht
+
+    if args.restore is not None:
+        ht.restore(ht.load_saved(args.restore))
+        print(f"host settings restored from {args.restore}")
+    elif args.tune:
+        cpus = tuple(int(c) for c in args.poll_idle_cpus.split(",")) if args.poll_idle_cpus else ()
+        rt = None if args.rt_throttle is None else args.rt_throttle == "on"
+        old = ht.apply(ht.Tuning(halt_poll_us=args.halt_poll_us, rt_throttle=rt, poll_idle_cpus=cpus))
+        ht.save(old, args.save)
+        print(f"applied {len(old)} settings; the old values are in {args.save} "
+              f"(phri host --restore {args.save})")
+    settings = ht.HostSettings.read()
+    if args.json:
+        print(json.dumps(settings.as_dict(), indent=1))
+        return 0
+    print(f"CPUs {settings.cpus}, idle driver {settings.idle_driver}, haltpoll poll "
+          f"{settings.halt_poll_ns} ns, sched_rt_runtime_us {settings.rt_runtime_us}, "
+          f"SCHED_FIFO {'allowed' if settings.can_fifo else 'not allowed'}, boot {settings.boot or '-'}")
+    for cpu, rows in settings.idle_states.items():
+        print(f"  CPU {cpu} idle states: " + ", ".join(
+            f"{s.name} ({s.latency_us} µs{', disabled' if s.disabled else ''})" for s in rows))
+    for line in settings.advice():
+        print(f"  - {line}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``phri``."""
     p = argparse.ArgumentParser(prog="phri", description="pHRI cell controller")
@@ -137,6 +167,21 @@ def build_parser() -> argparse.ArgumentParser:
     certs.add_argument("cell", type=Path)
     certs.add_argument("--force", action="store_true", help="replace the CA and every certificate")
     certs.set_defaults(func=_cmd_certs)
+
+    host = sub.add_parser("host", help="this host's real-time settings (idle states, real-time throttling); "
+                                       "--tune applies a cell's tuning (root), --restore puts it back")
+    host.add_argument("--json", action="store_true", help="the settings as JSON")
+    host.add_argument("--tune", action="store_true", help="apply the options below")
+    host.add_argument("--halt-poll-us", type=float, default=1000.0,
+                      help="haltpoll guest: poll this long before halting [µs] (default 1000)")
+    host.add_argument("--rt-throttle", choices=("on", "off"),
+                      help="real-time throttling (default: unchanged)")
+    host.add_argument("--poll-idle-cpus", default="", help="comma-separated CPUs whose deeper idle states "
+                                                          "are disabled (bare metal)")
+    host.add_argument("--save", type=Path, default=Path("runs/host_saved.json"),
+                      help="where --tune keeps the replaced values (default runs/host_saved.json)")
+    host.add_argument("--restore", type=Path, help="write back the values a --tune saved")
+    host.set_defaults(func=_cmd_host)
     return p
 
 

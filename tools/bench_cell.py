@@ -44,6 +44,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from service.nodes.host_tuning import HostSettings
+
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SCENARIO = ROOT / "configs" / "scenarios" / "demo_posture_push.yaml"
 PAYLOAD = 450  # bytes, about a 7-joint monitoring message
@@ -420,7 +422,7 @@ def run_cell(cell: Path, tmp: Path, tag: str, driver_args: list[str], timeout: f
     if ctl_summary.is_file():
         c = json.loads(ctl_summary.read_text())
         keys = ("dispatch", "compute_us", "reply_us", "late", "backlog_skips", "lead_polls", "skipped",
-                "cycles")
+                "cycles", "gc")
         st["controller_summary"] = {k: c.get(k) for k in keys}
     return st
 
@@ -440,6 +442,7 @@ def realtime_result(st: dict[str, Any]) -> dict[str, Any]:
         "overruns": st["overruns"],
         "resyncs": st["resyncs"],
         "cycles": st["cycles"],
+        "driver_gc": st.get("gc"),
         "controller": st.get("controller_summary"),
     }
 
@@ -473,7 +476,7 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bench_cell_"))
     results: dict[str, Any] = {"duration_s": a.duration, "cpus": sorted(os.sched_getaffinity(0)),
                                "load_avg_start": os.getloadavg(), "realtime": {}, "floors": {},
-                               "lockstep": {}}
+                               "lockstep": {}, "host": HostSettings.read().as_dict()}
     solvers = [s for s in a.solvers.split(",") if s]
     for placement in [p for p in a.placements.split(",") if p]:
         drv_cpu, ctl_cpu, spin, rt = placement_cpus(placement)

@@ -76,6 +76,8 @@ from service.control.build import build_controller
 from service.control.controller import Controller
 from service.model.snapshot import FloatArray
 from service.nodes.diag import DiagEncoder, DiagFlags
+from service.nodes.gc_guard import GcGuard
+from service.nodes.host_tuning import log_advice
 from service.nodes.process import StopFlag, pin_cpus, set_rt_priority, set_timer_slack
 from service.nodes.stats import TimingLog, write_exit_files
 
@@ -156,6 +158,7 @@ class ControllerNode:
         self._failures_seen = 0
         self._driver = PeerState.UNKNOWN
         self.errors: list[str] = []
+        self.gc = GcGuard()
         self.client_id = b""
         """Zenoh session id of this controller, the attachment of every command (FRI client binding)."""
         self.geometry = self._in_scene()
@@ -266,6 +269,7 @@ class ControllerNode:
             "driver": self._driver.name,
             "geometry": self._geometry_status(),
             "events": [f"{e.t:.3f} {e.kind}: {e.detail}" for e in st.events[-10:]],
+            "gc": self.gc.summary(),
             "errors": self.errors[-10:],
         }
 
@@ -295,6 +299,7 @@ class ControllerNode:
             pin_cpus(self.setup.entry.controller.cpu)
         if self.mode == "realtime":  # lockstep holds the CPU: real-time throttling would stall it
             set_rt_priority(self.setup.entry.controller.rt_priority)
+            log_advice(log)
         self.warm_up()
         keys = self.setup.keys
         timing = self.cell.timing
@@ -330,6 +335,7 @@ class ControllerNode:
                  "connecting to %s", self.setup.entry.name, self.mode,
                  self.setup.scenario.controller.solver.kind, len(self.ctrl.tasks), self.ctrl.solver.n_rows,
                  self.dispatch, bus.connect)
+        self.gc.freeze()
         code = 0
         try:
             if inbox is not None:
@@ -357,6 +363,7 @@ class ControllerNode:
                 inbox.close()
             undeclare(self._cmd_pub, self._diag_pub)
             close_session(session)
+            self.gc.close()
             log.info("controller %s stopped (%s) after %d cycles", self.setup.entry.name, stop.name or "done",
                      self.cycles)
         return code
