@@ -101,7 +101,8 @@ def test_cli_reports_and_validates(fake_host: Path, capsys: pytest.CaptureFixtur
     shown = json.loads(capsys.readouterr().out)
     assert shown["halt_poll_ns"] == 0 and shown["rt_runtime_us"] == 950000
     saved = fake_host / "runs/saved.json"
-    assert main(["host", "--tune", "--halt-poll-us", "250", "--rt-throttle", "off", "--save", str(saved)]) == 0
+    tune = ["host", "--tune", "--halt-poll-us", "250", "--rt-throttle", "off", "--save", str(saved)]
+    assert main(tune) == 0
     out = capsys.readouterr().out
     assert "applied 2 settings" in out and "250000 ns" in out
     assert main(["host", "--restore", str(saved)]) == 0
