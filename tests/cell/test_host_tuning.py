@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -31,7 +32,7 @@ def fake_host(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     monkeypatch.setattr(ht, "HALT_POLL", hp)
     monkeypatch.setattr(ht, "CPU_ROOT", cpu_root)
     monkeypatch.setattr(ht, "CMDLINE", cmdline)
-    monkeypatch.setattr(ht.os, "sched_getaffinity", lambda _pid: {0, 1})
+    monkeypatch.setattr(os, "sched_getaffinity", lambda _pid: {0, 1})
     return tmp_path
 
 
