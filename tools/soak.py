@@ -44,6 +44,8 @@ from typing import IO, Any
 
 import yaml
 
+from service.nodes.host_tuning import HostSettings
+
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_CELL = ROOT / "configs" / "cells" / "default.yaml"
 MAX_REPEATS = 20
@@ -279,7 +281,8 @@ def run(cell_src: Path, out: Path, duration: float, push_period: float | None, *
                     codes[p.name] = p.stop()
     t_warm = min(60.0, duration / 5.0)
     report: dict[str, Any] = {"duration_s": duration, "cell": info, "exit_codes": codes, "warm_s": t_warm,
-                              "bounds": BOUNDS, "drivers": {}, "controllers": {}, "rss": {}}
+                              "bounds": BOUNDS, "drivers": {}, "controllers": {}, "rss": {},
+                              "host": HostSettings.read().as_dict()}
     drops = 0
     late_total = cycles_total = 0
     for r in robots:
@@ -298,6 +301,7 @@ def run(cell_src: Path, out: Path, duration: float, push_period: float | None, *
             "recoveries": d.get("recoveries"), "overruns": d.get("overruns"), "resyncs": d.get("resyncs"),
             "latency_us": d.get("latency_us"), "quality_cycles": d.get("quality_cycles"),
             "session_state_end": d.get("session_state"), "foreign_commands": d.get("foreign_commands"),
+            "gc": d.get("gc"),
         }
         c = _read_json(out / f"{r}.controller.json")
         report["controllers"][r] = {k: c.get(k) for k in ("cycles", "late", "commanding", "state", "errors")}
@@ -329,6 +333,10 @@ def format_report(report: dict[str, Any]) -> str:
     rt = report["cell"].get("rt_priority")
     lines = [f"soak {report['duration_s']:.0f} s of a realtime cell ({report['cell']['cell']}"
              f"{'' if rt is None else f'; driver and controller SCHED_FIFO {rt}, pinned'})"]
+    host = report.get("host")
+    if host:
+        lines.append(f"  host: haltpoll {host['halt_poll_ns']} ns, "
+                     f"sched_rt_runtime_us {host['rt_runtime_us']}")
     for r, d in report["drivers"].items():
         lat = d.get("latency_us") or {}
         frac = d["late_or_missed_fraction"]
