@@ -58,8 +58,10 @@ from service.errors import PhriError, SimulationDiverged, check_shape
 REJECT_REASONS = ("type", "session", "seq", "length", "non_finite", "torque_range", "position_range")
 """Reasons a command can be rejected; each has a counter ``rejected_<reason>``."""
 
-MAX_EVENTS = 100_000
-"""Events kept in `MujocoFriRobot.events`; later ones are only counted (``events_dropped``)."""
+MAX_EVENTS = 1000
+"""Events kept in `MujocoFriRobot.events`: the most recent; older ones are dropped and counted
+(``events_dropped``). Each event holds ~180 bytes, and a session that ends and restarts logs some
+ten of them, so the bound keeps a long run's memory flat (~0.2 MB of events at most)."""
 
 _FRICTION_DOF = int(mujoco.mjtConstraint.mjCNSTR_FRICTION_DOF)
 _BAD_WARNINGS = tuple(
@@ -120,7 +122,8 @@ class MujocoFriRobot:
         model: The MuJoCo model (for viewers; do not change it while running).
         data: The MuJoCo data (for viewers; read only).
         counters: Rejected commands by reason, missed and late replies, steps, stops, ...
-        events: ``(t, kind, detail)`` of session transitions, stops, rejections, ...
+        events: ``(t, kind, detail)`` of session transitions, stops, rejections, ...: the most
+            recent `MAX_EVENTS`, oldest first.
     """
 
     def __init__(self, robot_cfg: RobotConfig, sim: SimConfig, *, seed: int = 0) -> None:
@@ -229,9 +232,10 @@ class MujocoFriRobot:
         return self._drive
 
     def _log(self, t: float, kind: str, detail: str) -> None:
-        if len(self.events) < MAX_EVENTS:
-            self.events.append((t, kind, detail))
-        else:
+        ev = self.events
+        ev.append((t, kind, detail))
+        if len(ev) > MAX_EVENTS:
+            del ev[0]  # a list, sliced by the driver's status; its head goes in one short move
             self.counters["events_dropped"] += 1
 
     def _log_now(self, kind: str, detail: str) -> None:
