@@ -301,9 +301,16 @@ class DriverNode:
         self.counters.connects += 1
         keys = self.setup.keys
         timing = self.cell.timing
+        proc = self.setup.entry.driver
+        bus_apart = proc.bus_cpu is not None and not threads_only
+        main_cpus = sorted(os.sched_getaffinity(0))
+        if bus_apart:
+            pin_cpus(proc.bus_cpu, all_threads=False)  # the session's threads start here and stay
         session = open_session(self.cell.driver_bus(self.setup.entry))
         if threads_only:
-            pin_cpus(self.setup.entry.driver.cpu)
+            pin_cpus(proc.cpu, all_threads=False)
+        elif bus_apart:
+            pin_cpus(main_cpus, all_threads=False)  # the main thread (and threads it starts later) back
         state_pub = session.declare_publisher(keys.state, express=True)
         truth_pub = session.declare_publisher(keys.truth)
         inbox = Inbox(session, keys.command, capacity=64, keep_newest=False)

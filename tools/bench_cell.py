@@ -78,10 +78,12 @@ def placement_cpus(name: str) -> tuple[int | None, int | None, float, int | None
     ``<base>-drt`` (only the driver; the floors' both ends);
     bases: ``none``, ``split``, ``same``, ``split-spin``, ``same-spin``, ``split-lead`` (the
     driver polls through its reply window, the controller from `LEAD` before each state is due:
-    ``timing.spin_lead``). The controller's lead of a placement is `placement_lead`.
+    ``timing.spin_lead``). The controller's lead of a placement is `placement_lead`. An ``-x``
+    after the base (``split-lead-x-rt``) puts each process's bus threads (``bus_cpu``) on the
+    other process's CPU, so that each hop's receiving thread wakes on the sender's CPU.
     """
     rt = RT_PRIORITY if name.endswith(("-rt", "-drt")) else None
-    base = name.removesuffix("-rt").removesuffix("-drt")
+    base = name.removesuffix("-rt").removesuffix("-drt").removesuffix("-x")
     cpus = sorted(os.sched_getaffinity(0))
     a, b = cpus[0], cpus[1 % len(cpus)]
     table = {"none": (None, None, 0.0), "split": (a, b, 0.0), "same": (a, a, 0.0),
@@ -94,7 +96,12 @@ def placement_cpus(name: str) -> tuple[int | None, int | None, float, int | None
 
 def placement_lead(name: str, lead: float = LEAD) -> float:
     """``timing.spin_lead`` of a placement [s] (``lead`` for ``split-lead``, else 0)."""
-    return lead if name.removesuffix("-rt").removesuffix("-drt") == "split-lead" else 0.0
+    return lead if name.removesuffix("-rt").removesuffix("-drt").removesuffix("-x") == "split-lead" else 0.0
+
+
+def placement_cross_bus(name: str) -> bool:
+    """Whether a placement (``<base>-x[-rt]``) puts each process's bus threads on the other's CPU."""
+    return name.removesuffix("-rt").removesuffix("-drt").endswith("-x")
 
 
 def stats_us(x: np.ndarray) -> dict[str, float]:
@@ -347,7 +354,8 @@ def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, 
 
 def write_cell(tmp: Path, scenario: Path, solver: dict[str, Any], mode: str, drv_cpu: int | None,
                ctl_cpu: int | None, spin: float, tag: str, rt: int | None = None, lead: float = 0.0,
-               controller_rt: bool = True, stack: str = "two", lowlatency: bool = False) -> Path:
+               controller_rt: bool = True, stack: str = "two", lowlatency: bool = False,
+               cross_bus: bool = False) -> Path:
     sc = yaml.safe_load(scenario.read_text(encoding="utf-8"))
     sc["robot"] = str((scenario.parent / sc["robot"]).resolve())
     sc["controller"]["solver"] = solver
@@ -370,6 +378,8 @@ def write_cell(tmp: Path, scenario: Path, solver: dict[str, Any], mode: str, drv
         drv["cpu"] = [drv_cpu]
     if ctl_cpu is not None:
         ctl["cpu"] = [ctl_cpu]
+    if cross_bus and drv_cpu is not None and ctl_cpu is not None:
+        drv["bus_cpu"], ctl["bus_cpu"] = [ctl_cpu], [drv_cpu]
     if rt is not None:
         drv["rt_priority"] = rt
         if controller_rt:
@@ -489,7 +499,8 @@ def main() -> int:
             tag = f"rt_{placement}_{solver}"
             cell = write_cell(tmp, a.scenario, {"kind": solver}, "realtime", drv_cpu, ctl_cpu, spin, tag, rt,
                               placement_lead(placement, a.lead), controller_rt=not placement.endswith("-drt"),
-                              stack=a.stack, lowlatency=a.lowlatency)
+                              stack=a.stack, lowlatency=a.lowlatency,
+                              cross_bus=placement_cross_bus(placement))
             err = check_scenario(cell)
             if err:
                 results["realtime"][f"{placement}/{solver}"] = {"skipped": err[-300:]}

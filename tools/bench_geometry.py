@@ -64,7 +64,8 @@ def _port() -> int:
         return int(sk.getsockname()[1])
 
 
-def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | None = None) -> None:
+def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | None = None,
+             crossed: bool = False, lowlatency: bool = False) -> None:
     """Run the two-iiwa cell's processes and summarise its geometry process's compute times.
 
     Args:
@@ -72,6 +73,10 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
         cycles: Commanding cycles of robot 1.
         geometry_rt: SCHED_FIFO priority of the geometry process (None: normal scheduling).
         cell_rt: SCHED_FIFO priority of the drivers and controllers (None: normal scheduling).
+        crossed: Pin robot 1's driver and robot 2's controller to the first CPU, the other two
+            to the second (each robot's exchange crosses the CPUs, each CPU holds one driver and
+            one controller); the geometry process stays unpinned.
+        lowlatency: Zenoh's low-latency transport for every process.
     """
     src = ROOT / "configs/cells/two_iiwa.yaml"
     with tempfile.TemporaryDirectory(prefix="bench_geometry_") as tmp:
@@ -79,10 +84,16 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
         cell = yaml.safe_load(src.read_text(encoding="utf-8"))
         cell["timing"]["mode"] = mode
         cell["security"] = {"mode": "off"}
-        for r in cell["robots"]:
+        if lowlatency:
+            cell["bus"]["lowlatency"] = True
+        cpus = sorted(os.sched_getaffinity(0))
+        for i, r in enumerate(cell["robots"]):
             r["scenario"] = str(src.parent / r["scenario"])
             r["driver"] = {"listen": [f"tcp/127.0.0.1:{_port()}"], "rt_priority": cell_rt}
             r["controller"] = {"listen": [f"tcp/127.0.0.1:{_port()}"], "rt_priority": cell_rt}
+            if crossed and len(cpus) > 1:
+                r["driver"]["cpu"] = [cpus[i % 2]]
+                r["controller"]["cpu"] = [cpus[(i + 1) % 2]]
         cell["geometry"]["scene"] = str(src.parent / cell["geometry"]["scene"])
         cell["geometry"]["process"] = {"listen": [f"tcp/127.0.0.1:{_port()}"], "rt_priority": geometry_rt}
         cell["monitor"]["process"] = {"listen": [f"tcp/127.0.0.1:{_port()}"]}
@@ -123,10 +134,15 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
         us = us[us.size // 10:]
         drv = json.loads((folder / "r1.driver.json").read_text())
         status = json.loads((folder / "geometry.json").read_text())
-        print(f"cell {mode} (rt_priority geometry {geometry_rt}, drivers/controllers {cell_rt}): "
+        print(f"cell {mode} (rt_priority geometry {geometry_rt}, drivers/controllers {cell_rt}"
+              f"{', crossed placement' if crossed else ''}"
+              f"{', low-latency transport' if lowlatency else ''}): "
               f"geometry cycle {_summary(us)}; "
               f"geometry cycles {status['cycles']}, robot 1: {drv.get('commanding_cycles')} commanding "
-              f"cycles, {drv.get('missed')} missed replies; geometry process exit code {geo.returncode}")
+              f"cycles, {drv.get('missed')} missed replies of {drv.get('cycles')} cycles, "
+              f"{drv.get('robot_counters', {}).get('late')} late, "
+              f"{drv.get('robot_counters', {}).get('session_ended')} session drops; "
+              f"geometry process exit code {geo.returncode}")
         stages = {k: (round(v["p50"]), round(v["p99"])) for k, v in status["stages_us"].items()}
         print(f"  stages (p50, p99) [us]: {stages}")
 
@@ -146,9 +162,13 @@ def main() -> None:
                     help="SCHED_FIFO priority of the geometry process")
     ap.add_argument("--cell-rt", type=int, default=None,
                     help="SCHED_FIFO priority of the cell's drivers and controllers")
+    ap.add_argument("--cell-crossed", action="store_true",
+                    help="pin robot 1's driver and robot 2's controller to one CPU, the others to the other")
+    ap.add_argument("--cell-lowlatency", action="store_true", help="Zenoh's low-latency transport")
     args = ap.parse_args()
     if args.cell is not None:
-        run_cell(args.cell, args.cell_cycles, args.geometry_rt, args.cell_rt)
+        run_cell(args.cell, args.cell_cycles, args.geometry_rt, args.cell_rt, crossed=args.cell_crossed,
+                 lowlatency=args.cell_lowlatency)
         return
     if args.cell_log is not None:
         us = np.load(args.cell_log)

@@ -42,19 +42,24 @@ class ProcessConfig(StrictModel):
             scheduling); None: normal scheduling. Drivers and controllers apply it in realtime
             mode only (lockstep keeps a CPU busy, which the kernel's real-time throttling would
             stall). Do not combine with ``timing.spin`` on a CPU other processes need.
+        bus_cpu: CPUs for the threads the bus session starts (Zenoh's runtime: receiving,
+            sending, keep-alives); the main thread stays on ``cpu``. None: with the main thread.
+            Drivers and controllers, realtime mode (lockstep with ``timing.spin`` leaves those
+            threads unpinned anyway).
     """
 
     listen: list[str] = Field(default_factory=list)
     connect: list[str] | None = None
     cpu: list[int] | None = None
     rt_priority: int | None = Field(default=None, ge=1, le=99)
+    bus_cpu: list[int] | None = None
 
     @field_validator("listen", "connect")
     @classmethod
     def _endpoints(cls, value: list[str] | None) -> list[str] | None:
         return None if value is None else check_endpoints(value)
 
-    @field_validator("cpu")
+    @field_validator("cpu", "bus_cpu")
     @classmethod
     def _cpus(cls, value: list[int] | None) -> list[int] | None:
         if value is not None and (not value or any(c < 0 for c in value)):

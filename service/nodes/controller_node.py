@@ -304,9 +304,16 @@ class ControllerNode:
         keys = self.setup.keys
         timing = self.cell.timing
         bus = self.cell.controller_bus(self.setup.entry)
+        proc = self.setup.entry.controller
+        bus_apart = proc.bus_cpu is not None and not threads_only
+        main_cpus = sorted(os.sched_getaffinity(0))
+        if bus_apart:
+            pin_cpus(proc.bus_cpu, all_threads=False)  # the session's threads start here and stay
         session = open_session(bus)
         if threads_only:
-            pin_cpus(self.setup.entry.controller.cpu)
+            pin_cpus(proc.cpu, all_threads=False)
+        elif bus_apart:
+            pin_cpus(main_cpus, all_threads=False)  # the main thread (and threads it starts later) back
         self._cmd_pub = session.declare_publisher(keys.command, express=True)
         self.client_id = str(session.info.zid()).encode()  # the driver binds its FRI session to it
         self._diag_pub = session.declare_publisher(keys.diag)

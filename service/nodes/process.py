@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import logging
 import os
@@ -40,8 +41,14 @@ class StopFlag:
         return "" if self.signum is None else signal.Signals(self.signum).name
 
 
-def pin_cpus(cpus: list[int] | None) -> list[int]:
+def pin_cpus(cpus: list[int] | None, *, all_threads: bool = True) -> list[int]:
     """Restrict this process to ``cpus`` (``None`` or empty: leave it); returns the CPUs now used.
+
+    Args:
+        cpus: The CPUs.
+        all_threads: Every thread the process has (threads started at import, e.g. a BLAS pool,
+            included), and through inheritance every later one; False: the calling thread only
+            (and the threads it starts later).
 
     Raises:
         ConfigError: A CPU does not exist or may not be used.
@@ -49,10 +56,21 @@ def pin_cpus(cpus: list[int] | None) -> list[int]:
     if cpus:
         try:
             os.sched_setaffinity(0, set(cpus))
+            if all_threads:
+                for tid in _threads():
+                    with contextlib.suppress(ProcessLookupError):  # a thread that just ended
+                        os.sched_setaffinity(tid, set(cpus))
         except (OSError, ValueError) as exc:
             raise ConfigError(f"cpu: cannot pin to CPUs {cpus}: {exc}") from exc
-        log.info("pinned to CPUs %s", sorted(cpus))
+        log.info("pinned %s to CPUs %s", "the process" if all_threads else "the main thread", sorted(cpus))
     return sorted(os.sched_getaffinity(0))
+
+
+def _threads() -> list[int]:
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:  # not Linux: the calling thread only
+        return []
 
 
 def setup_logging(verbose: bool = False) -> None:

@@ -33,6 +33,7 @@ def test_lockstep_processes_reproduce_inprocess_trajectory(tmp_path):
     st = json.loads(summary.read_text())
     assert st["dispatch"] == "callback"  # answered on Zenoh's thread, no hand-off
     assert st["decode"]["rejected"] == {} and st["backlog_skips"] == 0
+    assert st["gc"]["frozen"] > 10_000  # the set-up's objects are out of the collector's reach
     got = np.load(series)
     assert got["truth/q"].shape == ref["truth/q"].shape == (steps, 7)
     for ch in CHANNELS:
