@@ -65,7 +65,8 @@ def _port() -> int:
 
 
 def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | None = None,
-             crossed: bool = False, lowlatency: bool = False) -> None:
+             crossed: bool = False, lowlatency: bool = False, geometry_cpu: int | None = None,
+             robots_cpu: int | None = None) -> None:
     """Run the two-iiwa cell's processes and summarise its geometry process's compute times.
 
     Args:
@@ -77,6 +78,8 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
             to the second (each robot's exchange crosses the CPUs, each CPU holds one driver and
             one controller); the geometry process stays unpinned.
         lowlatency: Zenoh's low-latency transport for every process.
+        geometry_cpu: Pin the geometry process to this CPU.
+        robots_cpu: Pin every driver and controller to this CPU.
     """
     src = ROOT / "configs/cells/two_iiwa.yaml"
     with tempfile.TemporaryDirectory(prefix="bench_geometry_") as tmp:
@@ -94,8 +97,12 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
             if crossed and len(cpus) > 1:
                 r["driver"]["cpu"] = [cpus[i % 2]]
                 r["controller"]["cpu"] = [cpus[(i + 1) % 2]]
+            if robots_cpu is not None:
+                r["driver"]["cpu"] = r["controller"]["cpu"] = [robots_cpu]
         cell["geometry"]["scene"] = str(src.parent / cell["geometry"]["scene"])
         cell["geometry"]["process"] = {"listen": [f"tcp/127.0.0.1:{_port()}"], "rt_priority": geometry_rt}
+        if geometry_cpu is not None:
+            cell["geometry"]["process"]["cpu"] = [geometry_cpu]
         cell["monitor"]["process"] = {"listen": [f"tcp/127.0.0.1:{_port()}"]}
         path = folder / "cell.yaml"
         path.write_text(yaml.safe_dump(cell, sort_keys=False), encoding="utf-8")
@@ -136,6 +143,8 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
         status = json.loads((folder / "geometry.json").read_text())
         print(f"cell {mode} (rt_priority geometry {geometry_rt}, drivers/controllers {cell_rt}"
               f"{', crossed placement' if crossed else ''}"
+              f"{'' if geometry_cpu is None else f', geometry on CPU {geometry_cpu}'}"
+              f"{'' if robots_cpu is None else f', drivers and controllers on CPU {robots_cpu}'}"
               f"{', low-latency transport' if lowlatency else ''}): "
               f"geometry cycle {_summary(us)}; "
               f"geometry cycles {status['cycles']}, robot 1: {drv.get('commanding_cycles')} commanding "
@@ -165,10 +174,13 @@ def main() -> None:
     ap.add_argument("--cell-crossed", action="store_true",
                     help="pin robot 1's driver and robot 2's controller to one CPU, the others to the other")
     ap.add_argument("--cell-lowlatency", action="store_true", help="Zenoh's low-latency transport")
+    ap.add_argument("--geometry-cpu", type=int, default=None, help="pin the geometry process to this CPU")
+    ap.add_argument("--robots-cpu", type=int, default=None,
+                    help="pin every driver and controller to this CPU")
     args = ap.parse_args()
     if args.cell is not None:
         run_cell(args.cell, args.cell_cycles, args.geometry_rt, args.cell_rt, crossed=args.cell_crossed,
-                 lowlatency=args.cell_lowlatency)
+                 lowlatency=args.cell_lowlatency, geometry_cpu=args.geometry_cpu, robots_cpu=args.robots_cpu)
         return
     if args.cell_log is not None:
         us = np.load(args.cell_log)
