@@ -51,13 +51,16 @@ def recording_server(save: Path, log: Path):
 
 
 def _stop(p: subprocess.Popen) -> None:
-    """End a server we started: SIGINT (its clean stop), then SIGKILL of its group."""
+    """End a server we started: SIGINT (its clean stop), then SIGKILL (of its group if it leads one)."""
     if p.poll() is None:
         p.send_signal(signal.SIGINT)
         try:
             p.wait(timeout=10)
         except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
+            with contextlib.suppress(ProcessLookupError):
+                if os.getpgid(p.pid) == p.pid:
+                    os.killpg(p.pid, signal.SIGKILL)
+                p.kill()
             p.wait(timeout=10)
 
 
