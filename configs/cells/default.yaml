@@ -3,6 +3,8 @@
 #   phri up configs/cells/default.yaml                    # realtime, Ctrl-C stops it cleanly
 #   phri up configs/cells/default.yaml --mode lockstep    # deterministic, as fast as it computes
 #   phri status configs/cells/default.yaml                # every process's status
+#   sudo phri host --tune                                 # a VM host: idle vCPUs poll 1 ms before halting
+#                                                         # (docs/host.md; --restore puts it back)
 name: cell
 timing:
   mode: realtime
