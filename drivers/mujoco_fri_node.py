@@ -68,7 +68,14 @@ from service.errors import PhriError, SimulationDiverged
 from service.model.snapshot import FloatArray
 from service.nodes.gc_guard import GcGuard
 from service.nodes.host_tuning import log_advice
-from service.nodes.process import StopFlag, pin_cpus, set_rt_priority, set_timer_slack, sleep_until
+from service.nodes.process import (
+    StopFlag,
+    bus_threads_pinned,
+    pin_cpus,
+    set_rt_priority,
+    set_timer_slack,
+    sleep_until,
+)
 from service.nodes.stats import TimingLog, write_exit_files
 from service.scenario.recording import Recording
 
@@ -302,15 +309,8 @@ class DriverNode:
         keys = self.setup.keys
         timing = self.cell.timing
         proc = self.setup.entry.driver
-        bus_apart = proc.bus_cpu is not None and not threads_only
-        main_cpus = sorted(os.sched_getaffinity(0))
-        if bus_apart:
-            pin_cpus(proc.bus_cpu, all_threads=False)  # the session's threads start here and stay
-        session = open_session(self.cell.driver_bus(self.setup.entry))
-        if threads_only:
-            pin_cpus(proc.cpu, all_threads=False)
-        elif bus_apart:
-            pin_cpus(main_cpus, all_threads=False)  # the main thread (and threads it starts later) back
+        with bus_threads_pinned(proc.cpu, proc.bus_cpu, threads_only=threads_only):
+            session = open_session(self.cell.driver_bus(self.setup.entry))
         state_pub = session.declare_publisher(keys.state, express=True)
         truth_pub = session.declare_publisher(keys.truth)
         inbox = Inbox(session, keys.command, capacity=64, keep_newest=False)

@@ -78,7 +78,7 @@ from service.model.snapshot import FloatArray
 from service.nodes.diag import DiagEncoder, DiagFlags
 from service.nodes.gc_guard import GcGuard
 from service.nodes.host_tuning import log_advice
-from service.nodes.process import StopFlag, pin_cpus, set_rt_priority, set_timer_slack
+from service.nodes.process import StopFlag, bus_threads_pinned, pin_cpus, set_rt_priority, set_timer_slack
 from service.nodes.stats import TimingLog, write_exit_files
 
 log = logging.getLogger(__name__)
@@ -305,15 +305,8 @@ class ControllerNode:
         timing = self.cell.timing
         bus = self.cell.controller_bus(self.setup.entry)
         proc = self.setup.entry.controller
-        bus_apart = proc.bus_cpu is not None and not threads_only
-        main_cpus = sorted(os.sched_getaffinity(0))
-        if bus_apart:
-            pin_cpus(proc.bus_cpu, all_threads=False)  # the session's threads start here and stay
-        session = open_session(bus)
-        if threads_only:
-            pin_cpus(proc.cpu, all_threads=False)
-        elif bus_apart:
-            pin_cpus(main_cpus, all_threads=False)  # the main thread (and threads it starts later) back
+        with bus_threads_pinned(proc.cpu, proc.bus_cpu, threads_only=threads_only):
+            session = open_session(bus)
         self._cmd_pub = session.declare_publisher(keys.command, express=True)
         self.client_id = str(session.info.zid()).encode()  # the driver binds its FRI session to it
         self._diag_pub = session.declare_publisher(keys.diag)

@@ -8,6 +8,7 @@ import logging
 import os
 import signal
 import time
+from collections.abc import Iterator
 from types import FrameType
 
 from service.errors import ConfigError
@@ -64,6 +65,28 @@ def pin_cpus(cpus: list[int] | None, *, all_threads: bool = True) -> list[int]:
             raise ConfigError(f"cpu: cannot pin to CPUs {cpus}: {exc}") from exc
         log.info("pinned %s to CPUs %s", "the process" if all_threads else "the main thread", sorted(cpus))
     return sorted(os.sched_getaffinity(0))
+
+
+@contextlib.contextmanager
+def bus_threads_pinned(cpu: list[int] | None, bus_cpu: list[int] | None, *,
+                       threads_only: bool) -> Iterator[None]:
+    """Open the bus session inside this block: its threads start where they should stay.
+
+    Args:
+        cpu: The process's CPUs (the main thread's afterwards).
+        bus_cpu: CPUs for the session's threads, apart from the main thread (None: with it).
+        threads_only: The process is not pinned yet (its bus threads may use any CPU); pin the
+            main thread to ``cpu`` after the block.
+    """
+    apart = bus_cpu is not None and not threads_only
+    main_cpus = sorted(os.sched_getaffinity(0))
+    if apart:
+        pin_cpus(bus_cpu, all_threads=False)
+    yield
+    if threads_only:
+        pin_cpus(cpu, all_threads=False)
+    elif apart:
+        pin_cpus(main_cpus, all_threads=False)  # the main thread (and threads it starts later) back
 
 
 def _threads() -> list[int]:
