@@ -66,7 +66,9 @@ from service.bus.session import close_session, open_session, undeclare
 from service.config.cell import CellConfig, Mode, RobotSetup
 from service.errors import PhriError, SimulationDiverged
 from service.model.snapshot import FloatArray
+from service.nodes.cycle_log import DRIVER_FIELDS, CycleLog
 from service.nodes.gc_guard import GcGuard
+from service.nodes.host_steal import StealWatch
 from service.nodes.host_tuning import log_advice
 from service.nodes.process import (
     StopFlag,
@@ -202,11 +204,15 @@ class DriverNode:
             the cycles).
         latency_log: Write every reply latency [µs] here (``.npy``) on exit.
         summary: Write the final status (JSON) here on exit.
+        cycle_log: Write one row per cycle (`service.nodes.cycle_log.DRIVER_FIELDS`) here
+            (``.npy``) on exit.
+        cycle_capacity: Rows the cycle log keeps [cycles].
     """
 
     def __init__(self, cell: CellConfig, setup: RobotSetup, *, mode: Mode | None = None,
                  cycles: int | None = None, record: Path | None = None,
-                 latency_log: Path | None = None, summary: Path | None = None) -> None:
+                 latency_log: Path | None = None, summary: Path | None = None,
+                 cycle_log: Path | None = None, cycle_capacity: int = 1_200_000) -> None:
         self.cell = cell
         self.setup = setup
         self.mode: Mode = mode or cell.timing.mode
@@ -225,8 +231,13 @@ class DriverNode:
         self.wall_end = math.nan
         self.counters = DriverCounters()
         self.gc = GcGuard()
+        self.steal = StealWatch(setup.entry.driver.cpu)
         self.stats = DecodeStats()
         self.latency = TimingLog(keep_all=latency_log is not None)
+        self.cycle_path = cycle_log
+        self.cycle_log = None if cycle_log is None else CycleLog(DRIVER_FIELDS, cycle_capacity)
+        self._reply_t = math.nan
+        self._reply_sent = math.nan
         self.robot = MujocoFriRobot(setup.robot, setup.scenario.sim, seed=setup.scenario.seed)
         self._first_active_t: float | None = None
         self._controller = PeerState.UNKNOWN
@@ -282,6 +293,7 @@ class DriverNode:
             "controller": self._controller.name,
             "events": [f"{t:.3f} {k}: {d}" for t, k, d in self.robot.events[-10:]],
             "gc": self.gc.summary(),
+            "steal": self.steal.summary(),
             "errors": c.errors[-10:],
         }
 
@@ -347,6 +359,8 @@ class DriverNode:
             if self.latency_path is not None:
                 self.latency_path.parent.mkdir(parents=True, exist_ok=True)
                 np.save(self.latency_path, self.latency.all())
+            if self.cycle_log is not None and self.cycle_path is not None:
+                self.cycle_log.save(self.cycle_path)
             presence.tick()
             watch.close()
             presence.close()
@@ -384,6 +398,7 @@ class DriverNode:
         next_house = 0.0
         tick = time.perf_counter()
         pending: MonitoringMessage | None = None  # lockstep: the last cycle, booked after the next publish
+        clog = self.cycle_log
 
         def after(prev: MonitoringMessage) -> None:
             """Book-keeping of a finished cycle.
@@ -429,11 +444,16 @@ class DriverNode:
                     next_house = now + _HOUSEKEEPING
                     presence.tick(now)
                     self._controller = watch.update(now)
+                    self.steal.update(now)
                 got = self._await_lockstep(stop, msg, payload, t_pub, state_pub, inbox, presence, watch)
             else:
                 got = self._await(msg, t_pub, t_pub + window, inbox)
             if not got:
                 c.missed += 1
+            if clog is not None:
+                clog.add(msg.seq, math.nan if lockstep else tick, t_pub, self._reply_t, self._reply_sent,
+                         msg.session_state, msg.quality)
+                self._reply_t = self._reply_sent = math.nan
             self._got = got
             robot.step()
             c.cycles += 1
@@ -451,6 +471,7 @@ class DriverNode:
                 next_house = now + _HOUSEKEEPING
                 presence.tick(now)
                 self._controller = watch.update(now)
+                self.steal.update(now)
             tick += dt
             now = time.perf_counter()
             if now > tick + dt:
@@ -484,6 +505,7 @@ class DriverNode:
         self._client_seen = True
         if cmd.seq == msg.seq:
             latency = t_arr - t_pub
+            self._reply_t, self._reply_sent = t_arr, self._cmd_dec.stamp_ns * 1e-9
             self._latency_us = latency * 1e6
             self.latency.add(self._latency_us)
             if self.robot.command(cmd, latency=0.0 if lockstep else latency):

@@ -58,7 +58,7 @@ def _cmd_driver(args: argparse.Namespace) -> int:
     if cycles is None and args.duration is not None:
         cycles = math.ceil(args.duration / setup.dt - 1e-9)
     node = DriverNode(cell, setup, mode=args.mode, cycles=cycles, record=args.record,
-                      latency_log=args.latency_log, summary=args.summary)
+                      latency_log=args.latency_log, summary=args.summary, cycle_log=args.cycle_log)
     return node.run(stop)
 
 
@@ -68,7 +68,8 @@ def _cmd_controller(args: argparse.Namespace) -> int:
 
     cell = _cell(args)
     setup = load_robot_setup(cell, args.robot)
-    node = ControllerNode(cell, setup, mode=args.mode, summary=args.summary, compute_log=args.compute_log)
+    node = ControllerNode(cell, setup, mode=args.mode, summary=args.summary, compute_log=args.compute_log,
+                          cycle_log=args.cycle_log)
     return node.run(stop)
 
 
@@ -403,6 +404,8 @@ def add_cell_commands(sub: Any) -> None:
     d.add_argument("--record", type=Path, help="write series.npz of the run here (needs a bound)")
     d.add_argument("--latency-log", type=Path, help="write every reply latency [µs] (.npy) here")
     d.add_argument("--summary", type=Path, help="write the final status (JSON) here")
+    d.add_argument("--cycle-log", type=Path,
+                   help="write one row per cycle (.npy: publish, reply arrival and send instants) here")
     security_flags(d)
     d.set_defaults(func=_cmd_driver)
     c = sub.add_parser("controller", help="run a robot's controller process")
@@ -411,6 +414,8 @@ def add_cell_commands(sub: Any) -> None:
     c.add_argument("--mode", choices=modes, help="timing mode (default: the cell's)")
     c.add_argument("--summary", type=Path, help="write the final status (JSON) here")
     c.add_argument("--compute-log", type=Path, help="write every cycle's compute time [µs] (.npy) here")
+    c.add_argument("--cycle-log", type=Path,
+                   help="write one row per cycle (.npy: wait, take and reply instants, compute) here")
     security_flags(c)
     c.set_defaults(func=_cmd_controller)
     g = sub.add_parser("geometry", help="run the cell's geometry (FCL critical points) process")

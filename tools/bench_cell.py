@@ -44,6 +44,12 @@ from typing import Any
 import numpy as np
 import yaml
 
+from drivers.mujoco_fri.config import QualityConfig
+from service.config.cell import TimingConfig
+from service.nodes.cycle_log import CONTROLLER_FIELDS, DRIVER_FIELDS
+from service.nodes.cycle_log import load as load_cycles
+from service.nodes.cycle_report import Thresholds, attribute
+from service.nodes.host_steal import StealSampler
 from service.nodes.host_tuning import HostSettings
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -402,16 +408,24 @@ def check_scenario(cell: Path) -> str:
     return "" if p.returncode == 0 else (p.stderr.strip() or p.stdout.strip())
 
 
-def run_cell(cell: Path, tmp: Path, tag: str, driver_args: list[str], timeout: float) -> dict[str, Any]:
+def run_cell(cell: Path, tmp: Path, tag: str, driver_args: list[str], timeout: float,
+             cycle_cpus: tuple[int, int] | None = None) -> dict[str, Any]:
+    """Run a driver and a controller process on ``cell``; their summaries, latencies and, with
+    ``cycle_cpus`` (the driver's and the controller's CPU), the attribution of every bad cycle
+    from their cycle logs and the steal on those CPUs (`service.nodes.cycle_report`)."""
     phri = [sys.executable, "-m", "service.cli"]
     summary = tmp / f"summary_{tag}.json"
     lat = tmp / f"latency_{tag}.npy"
     log = (tmp / f"{tag}.log").open("ab")
     ctl_summary = tmp / f"controller_{tag}.json"
-    ctl = subprocess.Popen([*phri, "controller", str(cell), "--summary", str(ctl_summary)], stdout=log,
-                           stderr=log)
+    drv_cycles, ctl_cycles = tmp / f"cycles_driver_{tag}.npy", tmp / f"cycles_controller_{tag}.npy"
+    ctl_extra = [] if cycle_cpus is None else ["--cycle-log", str(ctl_cycles)]
+    drv_extra = [] if cycle_cpus is None else ["--cycle-log", str(drv_cycles)]
+    sampler = None if cycle_cpus is None else StealSampler(sorted(set(cycle_cpus))).start()
+    ctl = subprocess.Popen([*phri, "controller", str(cell), "--summary", str(ctl_summary), *ctl_extra],
+                           stdout=log, stderr=log)
     drv = subprocess.Popen([*phri, "driver", str(cell), *driver_args, "--summary", str(summary),
-                            "--latency-log", str(lat)], stdout=log, stderr=log)
+                            "--latency-log", str(lat), *drv_extra], stdout=log, stderr=log)
     try:
         try:
             drv.wait(timeout=timeout)
@@ -427,7 +441,16 @@ def run_cell(cell: Path, tmp: Path, tag: str, driver_args: list[str], timeout: f
                     p.kill()
                     p.wait()
         log.close()
+    steal = None if sampler is None else sampler.stop()
     st: dict[str, Any] = json.loads(summary.read_text())
+    if cycle_cpus is not None and steal is not None and drv_cycles.is_file() and ctl_cycles.is_file():
+        cpus = sorted(set(cycle_cpus))
+        cols = (1 + cpus.index(cycle_cpus[0]), 1 + cpus.index(cycle_cpus[1]))
+        dt = 1e-3  # the scenarios' period; grading and window are the configs' defaults
+        th = Thresholds(late=QualityConfig().late_fraction * dt, window=TimingConfig().reply_window * dt)
+        st["attribution"] = attribute(load_cycles(drv_cycles, DRIVER_FIELDS),
+                                      load_cycles(ctl_cycles, CONTROLLER_FIELDS),
+                                      thresholds=th, steal=steal, steal_cols=cols)
     st["latency_all_us"] = stats_us(np.load(lat))
     if ctl_summary.is_file():
         c = json.loads(ctl_summary.read_text())
@@ -454,6 +477,7 @@ def realtime_result(st: dict[str, Any]) -> dict[str, Any]:
         "cycles": st["cycles"],
         "driver_gc": st.get("gc"),
         "controller": st.get("controller_summary"),
+        "attribution": st.get("attribution"),
     }
 
 
@@ -479,6 +503,9 @@ def main() -> int:
     ap.add_argument("--lowlatency", action="store_true", help="the cells use Zenoh's low-latency transport")
     ap.add_argument("--lockstep-cycles", type=int, default=5000)
     ap.add_argument("--lockstep-placements", default="split,same", help="placements of the lockstep runs")
+    ap.add_argument("--cycle-logs", action="store_true",
+                    help="realtime runs: log every cycle in both processes, sample the host's steal "
+                         "time, and attribute every bad cycle (robot side, state late, compute late)")
     ap.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "bench_cell")
     a = ap.parse_args()
@@ -506,7 +533,9 @@ def main() -> int:
                 results["realtime"][f"{placement}/{solver}"] = {"skipped": err[-300:]}
                 print(f"[{placement}] {solver}: skipped: {err[-300:]}", flush=True)
                 continue
-            st = run_cell(cell, tmp, tag, ["--duration", str(a.duration)], timeout=a.duration * 2 + 30)
+            cpus = (0 if drv_cpu is None else drv_cpu, 1 if ctl_cpu is None else ctl_cpu)
+            st = run_cell(cell, tmp, tag, ["--duration", str(a.duration)], timeout=a.duration * 2 + 30,
+                          cycle_cpus=cpus if a.cycle_logs else None)
             res = realtime_result(st)
             results["realtime"][f"{placement}/{solver}"] = res
             print(f"[{placement}] {solver}: {json.dumps(res)}", flush=True)

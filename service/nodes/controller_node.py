@@ -75,8 +75,10 @@ from service.constraints.obstacle import ObstacleConstraint
 from service.control.build import build_controller
 from service.control.controller import Controller
 from service.model.snapshot import FloatArray
+from service.nodes.cycle_log import CONTROLLER_FIELDS, CycleLog
 from service.nodes.diag import DiagEncoder, DiagFlags
 from service.nodes.gc_guard import GcGuard
+from service.nodes.host_steal import StealWatch
 from service.nodes.host_tuning import log_advice
 from service.nodes.process import StopFlag, bus_threads_pinned, pin_cpus, set_rt_priority, set_timer_slack
 from service.nodes.stats import TimingLog, write_exit_files
@@ -99,11 +101,17 @@ class ControllerNode:
             message.
         summary: Write the final status (JSON) here on exit.
         compute_log: Write the compute time [µs] of every commanding cycle (``.npy``) on exit.
+        cycle_log: Write one row per received batch (`service.nodes.cycle_log.CONTROLLER_FIELDS`)
+            here (``.npy``) on exit.
+        cycle_capacity: Rows the cycle log keeps.
     """
 
     def __init__(self, cell: CellConfig, setup: RobotSetup, *, mode: Mode | None = None,
-                 summary: Path | None = None, compute_log: Path | None = None) -> None:
+                 summary: Path | None = None, compute_log: Path | None = None,
+                 cycle_log: Path | None = None, cycle_capacity: int = 1_200_000) -> None:
         self.cell = cell
+        self.cycle_path = cycle_log
+        self.cycle_log = None if cycle_log is None else CycleLog(CONTROLLER_FIELDS, cycle_capacity)
         self.summary_path = summary
         self.compute_path = compute_log
         self.setup = setup
@@ -159,6 +167,7 @@ class ControllerNode:
         self._driver = PeerState.UNKNOWN
         self.errors: list[str] = []
         self.gc = GcGuard()
+        self.steal = StealWatch(setup.entry.controller.cpu)
         self.client_id = b""
         """Zenoh session id of this controller, the attachment of every command (FRI client binding)."""
         self.geometry = self._in_scene()
@@ -270,6 +279,7 @@ class ControllerNode:
             "geometry": self._geometry_status(),
             "events": [f"{e.t:.3f} {e.kind}: {e.detail}" for e in st.events[-10:]],
             "gc": self.gc.summary(),
+            "steal": self.steal.summary(),
             "errors": self.errors[-10:],
         }
 
@@ -352,6 +362,8 @@ class ControllerNode:
             if sub is not None:
                 undeclare(sub)
             write_exit_files(self.summary_path, self.status, self.compute_path, self.compute)
+            if self.cycle_log is not None and self.cycle_path is not None:
+                self.cycle_log.save(self.cycle_path)
             presence.tick()
             watch.close()
             if self._cp_watch is not None:
@@ -372,6 +384,7 @@ class ControllerNode:
         """Heartbeat, status queries, peer watching and the stale-state check."""
         presence.tick(now)
         self._driver = watch.update(now)
+        self.steal.update(now)
         if self._cp_watch is not None:
             self._geometry_state = self._cp_watch.update(now)
         silent = now - self.last_at > self.cell.timing.stale_timeout
@@ -395,6 +408,8 @@ class ControllerNode:
             if self._closing or self._failure is not None:
                 return
             try:
+                if self.cycle_log is not None:
+                    self.cycle_log.add(math.nan, t_arr, 1, math.nan, math.nan, math.nan, math.nan)
                 if not self._backlogged(sample, t_arr):
                     self._answer([sample], t_arr)
             except Exception as exc:  # reported by the main loop, which then stops the process
@@ -436,10 +451,15 @@ class ControllerNode:
         """Loop dispatch: receive on the main thread (the lockstep geometry barrier may wait)."""
         spin = self.cell.timing.spin
         next_house = 0.0
+        clog = self.cycle_log
         while not stop:
-            house = time.perf_counter() + _HOUSEKEEPING
+            t_wait = time.perf_counter()
+            cpu = time.thread_time() if clog is not None else 0.0
+            house = t_wait + _HOUSEKEEPING
             batch = self._recv_led(inbox, house) if self._lead > 0.0 else inbox.recv_batch(house, spin=spin)
             t_arr = time.perf_counter()
+            if clog is not None:
+                clog.add(t_wait, t_arr, len(batch), time.thread_time() - cpu, math.nan, math.nan, math.nan)
             if t_arr >= next_house or not batch:
                 next_house = t_arr + _HOUSEKEEPING
                 self._housekeeping(t_arr, presence, watch)
@@ -503,7 +523,11 @@ class ControllerNode:
             self._geometry_events(msg)
         payload = self._encoder.encode(cmd.seq, cmd.joint_position, cmd.torque, time.monotonic_ns())
         self._cmd_pub.put(payload, attachment=self.client_id)
-        reply_us = (time.perf_counter() - t_arr) * 1e6
+        t_sent = time.perf_counter()
+        reply_us = (t_sent - t_arr) * 1e6
+        if self.cycle_log is not None:
+            self.cycle_log.set_last(4, msg.seq, t_sent, self.ctrl.status.compute_us if self.ctrl.commanding
+                                    else math.nan)
         self._last_cmd = payload  # the encoder's buffer: unchanged until the next new state
         self._last_msg = msg
         self.last_seq = msg.seq

@@ -1,0 +1,173 @@
+"""Why cycles went bad: the driver's and the controller's cycle logs joined on the counter.
+
+A cycle is bad when the robot got no reply within its reply window or a late one (over the late
+threshold). Each bad cycle gets the first cause that fits, from the instants both processes
+logged (`service.nodes.cycle_log`; one host, so one clock):
+
+- ``robot_side``: the controller sent the reply in time, the driver took it late or not at
+  all (the driver process, or the reply's way to it, was held up);
+- ``state_late``: the state reached the controller's main thread late (the controller process
+  was not running, or the state's way to it was held up); for a state the controller never
+  answered, the instant it took the batch that held it;
+- ``compute_late``: the controller took the state in time and sent its reply late (its step,
+  encoding or sending took too long);
+- ``unknown``: the controller logged nothing to compare with (e.g. it was not running).
+
+With the host's steal counters sampled beside the run (`service.nodes.host_steal`), it also
+says how many bad cycles of each cause lie within ``steal_window`` of a tick of steal on the
+driver's or the controller's CPU, beside the share of all cycles that do (the base rate).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from service.errors import PhriError
+
+CAUSES = ("robot_side", "state_late", "compute_late", "unknown")
+
+
+@dataclass(frozen=True, slots=True)
+class Thresholds:
+    """What counts as bad.
+
+    Attributes:
+        late: A reply later than this after the state's publication is late [s].
+        window: No reply within this is a miss [s].
+        state_late: A state taken by the controller more than this after its publication
+            reached it late [s].
+        steal_window: Half-width of the window around a steal tick [s].
+    """
+
+    late: float = 0.5e-3
+    window: float = 0.8e-3
+    state_late: float = 0.25e-3
+    steal_window: float = 0.025
+
+
+def _pct(x: np.ndarray) -> dict[str, float]:
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return {"n": 0}
+    p50, p99, p999 = np.percentile(x, [50, 99, 99.9])
+    return {"n": int(x.size), "p50": float(p50), "p99": float(p99), "p999": float(p999),
+            "max": float(x.max())}
+
+
+def _near_ticks(t: np.ndarray, steal: np.ndarray, col: int, half: float) -> np.ndarray:
+    """For each instant of ``t``: whether the steal counter of column ``col`` moved within ``half``.
+
+    A move between samples k and k + 1 happened somewhere in ``[ts[k], ts[k + 1]]``; an instant
+    is near it when that interval meets ``[t - half, t + half]``.
+    """
+    ts = steal[:, 0]
+    moved = np.flatnonzero(np.diff(steal[:, col]) > 0)
+    if moved.size == 0:
+        return np.zeros(t.size, dtype=bool)
+    start, end = ts[moved], ts[moved + 1]
+    i = np.searchsorted(end, t - half)
+    hit = i < end.size
+    hit[hit] = start[i[hit]] <= t[hit] + half
+    return hit
+
+
+def _runs(mask: np.ndarray) -> np.ndarray:
+    """Lengths of the runs of consecutive True in ``mask``."""
+    if not mask.any():
+        return np.zeros(0, dtype=int)
+    d = np.diff(np.r_[0, mask.astype(np.int8), 0])
+    return np.flatnonzero(d == -1) - np.flatnonzero(d == 1)
+
+
+def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresholds | None = None,
+              steal: np.ndarray | None = None, steal_cols: tuple[int, int] = (1, 2)) -> dict[str, Any]:
+    """Classify every bad cycle of a run.
+
+    Args:
+        driver: The driver's cycle log (`DRIVER_FIELDS`), one row per cycle.
+        controller: The controller's cycle log (`CONTROLLER_FIELDS`).
+        thresholds: What counts as bad (default `Thresholds()`).
+        steal: Steal samples (`StealSampler.stop`): rows ``(t, steal of CPU a, ...)`` [s].
+        steal_cols: Columns of ``steal`` for the driver's and the controller's CPU.
+
+    Returns:
+        ``cycles``, ``bad``, ``bad_fraction``, ``by_cause`` (counts), ``latency_split_us`` (the
+        latency's controller part, publication to the reply's send stamp, and its robot part,
+        send stamp to arrival), ``outages`` (runs of three or more consecutive ``state_late``
+        cycles: count, cycles, longest) and, with ``steal``, ``steal`` (stolen ms on each CPU, the
+        share of bad cycles of each cause near a tick, and the base rate).
+
+    Raises:
+        PhriError: Empty logs.
+    """
+    th = thresholds or Thresholds()
+    if driver.size == 0:
+        raise PhriError("cycle report: the driver's cycle log is empty")
+    seq = driver["seq"]
+    t_pub = driver["t_pub"]
+    lat = driver["t_reply"] - t_pub
+    bad = ~(lat <= th.late)  # NaN (no reply in the window) is bad
+    answered = controller[np.isfinite(controller["seq"])]
+    take = np.full(seq.size, np.nan)
+    sent = np.full(seq.size, np.nan)
+    if answered.size:
+        order = np.argsort(answered["seq"], kind="stable")
+        a_seq, a_take, a_sent = answered["seq"][order], answered["t_take"][order], answered["t_sent"][order]
+        # the controller's row of each counter, else the row that answered the next newer one
+        # (its batch held the unanswered state)
+        j = np.searchsorted(a_seq, seq)
+        inside = j < a_seq.size
+        jj = np.minimum(j, a_seq.size - 1)
+        take[inside] = a_take[jj[inside]]
+        exact = inside & (a_seq[jj] == seq)
+        sent[exact] = a_sent[jj[exact]]
+    sent = np.where(np.isfinite(driver["t_sent"]), driver["t_sent"], sent)
+    ctl_part = sent - t_pub
+    cause = np.full(seq.size, len(CAUSES) - 1, dtype=np.int8)
+    robot = bad & (ctl_part <= th.late)
+    state = bad & ~robot & (take - t_pub > th.state_late)
+    compute = bad & ~robot & ~state & np.isfinite(take)
+    cause[robot], cause[state], cause[compute] = 0, 1, 2
+    n_bad = int(bad.sum())
+    out: dict[str, Any] = {
+        "cycles": int(seq.size),
+        "bad": n_bad,
+        "bad_fraction": n_bad / seq.size,
+        "by_cause": {c: int(((cause == i) & bad).sum()) for i, c in enumerate(CAUSES)},
+        "latency_split_us": {"controller_part": _pct(ctl_part * 1e6),
+                             "robot_part": _pct((driver["t_reply"] - sent) * 1e6)},
+    }
+    runs = _runs(state)
+    long_runs = runs[runs >= 3]
+    out["outages"] = {"count": int(long_runs.size), "cycles": int(long_runs.sum()),
+                      "longest": int(runs.max()) if runs.size else 0}
+    if steal is not None and steal.shape[0] >= 2:
+        d_col, c_col = steal_cols
+        near_d = _near_ticks(t_pub, steal, d_col, th.steal_window)
+        near_c = _near_ticks(t_pub, steal, c_col, th.steal_window)
+        near = near_d | near_c
+        span = float(steal[-1, 0] - steal[0, 0])
+        out["steal"] = {
+            "seconds": span,
+            "driver_cpu_ms": float(steal[-1, d_col] - steal[0, d_col]) * 1e3,
+            "controller_cpu_ms": float(steal[-1, c_col] - steal[0, c_col]) * 1e3,
+            "base_near_tick": float(near.mean()),
+            "bad_near_tick": float(near[bad].mean()) if n_bad else 0.0,
+            "near_tick_by_cause": {c: float(near[(cause == i) & bad].mean()) if ((cause == i) & bad).any()
+                                   else 0.0 for i, c in enumerate(CAUSES)},
+            "outages_near_controller_tick": _outage_share(state, runs, near_c),
+        }
+    return out
+
+
+def _outage_share(state: np.ndarray, runs: np.ndarray, near: np.ndarray) -> float:
+    """Share of the outages (runs of >= 3 ``state_late`` cycles) with a steal tick near their start."""
+    if not runs.size:
+        return 0.0
+    d = np.diff(np.r_[0, state.astype(np.int8), 0])
+    starts = np.flatnonzero(d == 1)
+    long_starts = starts[runs >= 3]
+    return float(near[long_starts].mean()) if long_starts.size else 0.0
