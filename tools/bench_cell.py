@@ -9,7 +9,8 @@ two Python processes paced at 1 kHz with a 450-byte message (``--floors``): ``ud
 ``bare`` (bare Zenoh: the pong blocks in a FIFO channel's ``recv``), ``bare_cb`` (bare Zenoh:
 the pong answers in the subscriber callback) and ``zenoh`` (the project's bus layer: sessions
 from `BusConfig`, the pong answering in the callback as the controller does, the ping waiting
-in an `Inbox` with an armed deadline as the driver does). Then it runs each solver in lockstep
+in an `Inbox` with an armed deadline as the driver does; with ``--lowlatency`` on Zenoh's
+low-latency transport, as the cells). Then it runs each solver in lockstep
 for ``--lockstep-cycles`` and reports the throughput against real time. Every solver gets the
 same stack (``--stack two``, the default): the scenario's tasks up to its first joint-space task,
 which becomes an OSC posture (DCTS takes one, last, OSC joint task); for the demo scenario that is
@@ -17,14 +18,20 @@ the tcp circle + a joint posture. ``--stack scenario`` keeps the scenario's own 
 projector solvers (the demo: + IWIS posture + joint damping) and cuts it for DCTS only.
 
     .venv/bin/python tools/bench_cell.py                       # short: 20 s per realtime run
-    .venv/bin/python tools/bench_cell.py --duration 600 --placements same-rt   # 10-minute runs
+    .venv/bin/python tools/bench_cell.py --duration 600 --placements split-lead-rt --lead 0.0003 \
+        --lowlatency --cycle-logs                               # 10-minute runs, as the default cell
 
-The controller's compute time per cycle is in each run's summary (``compute_us``). Placements:
+The controller's compute time per cycle is in each run's summary (``compute_us``). With
+``--cycle-logs`` both processes log every cycle, the host's steal time is sampled beside them, and
+each run's ``attribution`` says why its bad cycles went bad (`service.nodes.cycle_report`: the
+robot side, the state late at the controller, the controller's compute), how many came in
+outages of three or more in a row, and how many lay near a tick of steal. Placements:
 ``none`` (not pinned), ``split`` (driver on the first CPU, controller on the second), ``same``
 (both on the first CPU), ``split-spin`` / ``same-spin`` (and both poll before blocking); a
 ``-rt`` suffix runs both processes (and the floors) under SCHED_FIFO (realtime runs only: the
-nodes ignore ``rt_priority`` in lockstep). Measured on the 2-vCPU VM: ``same-rt`` is the best
-realtime placement, ``split-spin`` the best lockstep one (see configs/cells/README.md).
+nodes ignore ``rt_priority`` in lockstep). Measured on the 2-vCPU VM: ``split-lead-rt`` (with
+``--lead 0.0003 --lowlatency``, on a tuned host) is the best realtime placement, ``split-spin``
+the best lockstep one (see configs/cells/README.md).
 """
 
 from __future__ import annotations
@@ -252,7 +259,7 @@ def _bare_ping(port: int, cpu: int | None, rt: int | None, seconds: float, out: 
     np.save(out, np.array(lat[100:]))
 
 
-def _zenoh_pong(port: int, cpu: int | None, rt: int | None, spin: float) -> None:
+def _zenoh_pong(port: int, cpu: int | None, rt: int | None, spin: float, lowlatency: bool = False) -> None:
     """Project-layer pong: the controller's path (session from `BusConfig`, answering in the callback)."""
     pin(cpu, rt)
     import threading
@@ -261,7 +268,7 @@ def _zenoh_pong(port: int, cpu: int | None, rt: int | None, spin: float) -> None
     from service.nodes.process import set_timer_slack
 
     set_timer_slack()
-    s = open_session(BusConfig(listen=[f"tcp/127.0.0.1:{port}"]))
+    s = open_session(BusConfig(listen=[f"tcp/127.0.0.1:{port}"], lowlatency=lowlatency))
     pub = s.declare_publisher("bench/pong", express=True)
     done = threading.Event()
     lock = threading.Lock()
@@ -282,7 +289,8 @@ def _zenoh_pong(port: int, cpu: int | None, rt: int | None, spin: float) -> None
     s.close()  # type: ignore[no-untyped-call]
 
 
-def _zenoh_ping(port: int, cpu: int | None, rt: int | None, spin: float, seconds: float, out: str) -> None:
+def _zenoh_ping(port: int, cpu: int | None, rt: int | None, spin: float, seconds: float, out: str,
+                lowlatency: bool = False) -> None:
     """Project-layer ping: the driver's path (`Inbox` with a deadline, optional spin)."""
     pin(cpu, rt)
     from service.bus.inbox import Inbox
@@ -290,7 +298,7 @@ def _zenoh_ping(port: int, cpu: int | None, rt: int | None, spin: float, seconds
     from service.nodes.process import set_timer_slack, sleep_until
 
     set_timer_slack()
-    s = open_session(BusConfig(connect=[f"tcp/127.0.0.1:{port}"]))
+    s = open_session(BusConfig(connect=[f"tcp/127.0.0.1:{port}"], lowlatency=lowlatency))
     pub = s.declare_publisher("bench/ping", express=True)
     inbox = Inbox(s, "bench/pong", keep_newest=False)
     for _ in range(200):
@@ -328,7 +336,7 @@ project's bus layer."""
 
 
 def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, rt: int | None,
-              seconds: float, tmp: Path) -> dict[str, float]:
+              seconds: float, tmp: Path, lowlatency: bool = False) -> dict[str, float]:
     port = free_port()
     out = tmp / f"floor_{kind}.npy"
     me = [sys.executable, str(Path(__file__).resolve()), "_child"]
@@ -343,8 +351,10 @@ def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, 
         srv = subprocess.Popen(child("bare_pong", port=port, cpu=ctl_cpu, rt=rt, callback=kind == "bare_cb"))
         cli = child("bare_ping", port=port, cpu=drv_cpu, rt=rt, seconds=seconds, out=str(out))
     else:
-        srv = subprocess.Popen(child("zenoh_pong", port=port, cpu=ctl_cpu, rt=rt, spin=spin))
-        cli = child("zenoh_ping", port=port, cpu=drv_cpu, rt=rt, spin=spin, seconds=seconds, out=str(out))
+        srv = subprocess.Popen(child("zenoh_pong", port=port, cpu=ctl_cpu, rt=rt, spin=spin,
+                                     lowlatency=lowlatency))
+        cli = child("zenoh_ping", port=port, cpu=drv_cpu, rt=rt, spin=spin, seconds=seconds, out=str(out),
+                    lowlatency=lowlatency)
     try:
         subprocess.run(cli, check=True, timeout=seconds + 60)
         srv.wait(timeout=10)
@@ -446,6 +456,10 @@ def run_cell(cell: Path, tmp: Path, tag: str, driver_args: list[str], timeout: f
     if cycle_cpus is not None and steal is not None and drv_cycles.is_file() and ctl_cycles.is_file():
         cpus = sorted(set(cycle_cpus))
         cols = (1 + cpus.index(cycle_cpus[0]), 1 + cpus.index(cycle_cpus[1]))
+        steal_path = tmp / f"steal_{tag}.npy"  # rows: t, driver CPU, controller CPU (cycle_report.py)
+        np.save(steal_path, np.column_stack([steal[:, 0], steal[:, cols[0]], steal[:, cols[1]]]))
+        st["cycle_logs"] = {"driver": str(drv_cycles), "controller": str(ctl_cycles),
+                            "steal": str(steal_path)}
         dt = 1e-3  # the scenarios' period; grading and window are the configs' defaults
         th = Thresholds(late=QualityConfig().late_fraction * dt, window=TimingConfig().reply_window * dt)
         st["attribution"] = attribute(load_cycles(drv_cycles, DRIVER_FIELDS),
@@ -478,6 +492,7 @@ def realtime_result(st: dict[str, Any]) -> dict[str, Any]:
         "driver_gc": st.get("gc"),
         "controller": st.get("controller_summary"),
         "attribution": st.get("attribution"),
+        "cycle_logs": st.get("cycle_logs"),
     }
 
 
@@ -519,7 +534,8 @@ def main() -> int:
         drv_cpu, ctl_cpu, spin, rt = placement_cpus(placement)
         floors = {}
         for kind in [f for f in a.floors.split(",") if f]:
-            floors[f"{kind}_rtt_us"] = run_floor(kind, drv_cpu, ctl_cpu, spin, rt, a.floor_seconds, tmp)
+            floors[f"{kind}_rtt_us"] = run_floor(kind, drv_cpu, ctl_cpu, spin, rt, a.floor_seconds, tmp,
+                                                 lowlatency=a.lowlatency and kind == "zenoh")
             print(f"[{placement}] floor {kind}: {json.dumps(floors[f'{kind}_rtt_us'])}", flush=True)
         results["floors"][placement] = floors
         for solver in solvers:

@@ -1,16 +1,18 @@
 """Why cycles went bad: the driver's and the controller's cycle logs joined on the counter.
 
 A cycle is bad when the robot got no reply within its reply window or a late one (over the late
-threshold). Each bad cycle gets the first cause that fits, from the instants both processes
-logged (`service.nodes.cycle_log`; one host, so one clock):
+threshold). Its latency has three parts, from the instants both processes logged
+(`service.nodes.cycle_log`; one host, so one clock): the state's way to the controller's main
+thread (publication to take), the controller's own part (take to the command's send stamp) and
+the reply's way into the driver (stamp to arrival). Each bad cycle gets the first cause that fits:
 
-- ``robot_side``: the controller sent the reply in time, the driver took it late or not at
-  all (the driver process, or the reply's way to it, was held up);
-- ``state_late``: the state reached the controller's main thread late (the controller process
-  was not running, or the state's way to it was held up); for a state the controller never
-  answered, the instant it took the batch that held it;
-- ``compute_late``: the controller took the state in time and sent its reply late (its step,
-  encoding or sending took too long);
+- ``state_late``: the state reached the controller late (its process was not running, or the
+  state's way to it was held up); for a state the controller never answered, the instant it took
+  the batch that held it;
+- ``robot_side``: the reply's way into the driver took long (the driver process, or the reply's
+  way to it, was held up), or a reply sent with time to spare never arrived within the window;
+- ``compute_late``: neither way was slow: the controller's own part (its step, encoding,
+  sending) made the reply late;
 - ``unknown``: the controller logged nothing to compare with (e.g. it was not running).
 
 With the host's steal counters sampled beside the run (`service.nodes.host_steal`), it also
@@ -39,12 +41,15 @@ class Thresholds:
         window: No reply within this is a miss [s].
         state_late: A state taken by the controller more than this after its publication
             reached it late [s].
+        reply_late: A reply arriving more than this after its send stamp was held up on its
+            way [s].
         steal_window: Half-width of the window around a steal tick [s].
     """
 
     late: float = 0.5e-3
     window: float = 0.8e-3
     state_late: float = 0.25e-3
+    reply_late: float = 0.25e-3
     steal_window: float = 0.025
 
 
@@ -126,10 +131,12 @@ def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresho
         sent[exact] = a_sent[jj[exact]]
     sent = np.where(np.isfinite(driver["t_sent"]), driver["t_sent"], sent)
     ctl_part = sent - t_pub
+    reply_part = driver["t_reply"] - sent
     cause = np.full(seq.size, len(CAUSES) - 1, dtype=np.int8)
-    robot = bad & (ctl_part <= th.late)
-    state = bad & ~robot & (take - t_pub > th.state_late)
-    compute = bad & ~robot & ~state & np.isfinite(take)
+    state = bad & (take - t_pub > th.state_late)
+    lost = np.isnan(driver["t_reply"]) & (ctl_part <= th.window - th.reply_late)
+    robot = bad & ~state & ((reply_part > th.reply_late) | lost)
+    compute = bad & ~state & ~robot & np.isfinite(take)
     cause[robot], cause[state], cause[compute] = 0, 1, 2
     n_bad = int(bad.sum())
     out: dict[str, Any] = {
@@ -138,7 +145,7 @@ def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresho
         "bad_fraction": n_bad / seq.size,
         "by_cause": {c: int(((cause == i) & bad).sum()) for i, c in enumerate(CAUSES)},
         "latency_split_us": {"controller_part": _pct(ctl_part * 1e6),
-                             "robot_part": _pct((driver["t_reply"] - sent) * 1e6)},
+                             "robot_part": _pct(reply_part * 1e6)},
     }
     runs = _runs(state)
     long_runs = runs[runs >= 3]

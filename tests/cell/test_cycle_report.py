@@ -87,7 +87,7 @@ def test_read_steal_of_this_host_lists_every_cpu() -> None:
 
 
 def _build(n: int, *, robot: set[int], state: set[int], compute: set[int], skipped: set[int],
-           silent: set[int]) -> tuple[np.ndarray, np.ndarray]:
+           silent: set[int], edge: frozenset[int] = frozenset()) -> tuple[np.ndarray, np.ndarray]:
     """Driver and controller logs of a run whose bad cycles have known causes.
 
     A clean cycle: state published at 10 s + k ms, taken 40 µs later, reply sent 150 µs after
@@ -95,7 +95,8 @@ def _build(n: int, *, robot: set[int], state: set[int], compute: set[int], skipp
     window). ``compute``: reply sent 600 µs after the take (late, inside the window).
     ``robot``: sent in time, arriving 1 ms later (outside the window). ``skipped``: never
     answered; the next state is taken 1.5 ms after the skipped one's publication (late).
-    ``silent``: nothing logged by the controller.
+    ``silent``: nothing logged by the controller. ``edge``: sent 0.48 ms after publication and
+    arriving after the usual 40 µs (late by the controller's part, not by the reply's way).
     """
     t_pub = 10.0 + np.arange(n) * DT
     take = t_pub + 40e-6
@@ -106,6 +107,8 @@ def _build(n: int, *, robot: set[int], state: set[int], compute: set[int], skipp
     sent = take + 150e-6
     for k in compute:
         sent[k] = take[k] + 600e-6
+    for k in edge:
+        sent[k] = t_pub[k] + 480e-6
     reply = sent + 40e-6
     for k in robot:
         reply[k] = sent[k] + 1.0e-3
@@ -127,12 +130,13 @@ def test_attribution_against_a_run_with_known_causes() -> None:
     n = 400
     robot, state, compute = {20, 21, 300}, set(range(100, 106)), {50, 51, 52, 250}
     skipped, silent = {200}, {n - 1}
-    drv, ctl = _build(n, robot=robot, state=state, compute=compute, skipped=skipped, silent=silent)
+    drv, ctl = _build(n, robot=robot, state=state, compute=compute, skipped=skipped, silent=silent,
+                      edge=frozenset({70, 71}))
     r = attribute(drv, ctl)
     # a skipped state and the one answered after it were both taken late; the last cycle has
     # nothing from the controller after it to compare with
-    assert r["by_cause"] == {"robot_side": 3, "state_late": 6 + 2, "compute_late": 4, "unknown": 1}
-    assert r["bad"] == 16 and r["cycles"] == n and r["bad_fraction"] == pytest.approx(16 / n)
+    assert r["by_cause"] == {"robot_side": 3, "state_late": 6 + 2, "compute_late": 4 + 2, "unknown": 1}
+    assert r["bad"] == 18 and r["cycles"] == n and r["bad_fraction"] == pytest.approx(18 / n)
     assert r["outages"] == {"count": 1, "cycles": 6, "longest": 6}
     split = r["latency_split_us"]
     assert split["controller_part"]["p50"] == pytest.approx(190.0, abs=1.0)
