@@ -44,6 +44,10 @@ from typing import IO, Any
 
 import yaml
 
+from service.nodes.cycle_log import CONTROLLER_FIELDS, DRIVER_FIELDS
+from service.nodes.cycle_log import load as load_cycles
+from service.nodes.cycle_report import attribute
+from service.nodes.host_steal import StealSampler
 from service.nodes.host_tuning import HostSettings
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -219,7 +223,8 @@ def _read_json(path: Path) -> dict[str, Any]:
 
 
 def run(cell_src: Path, out: Path, duration: float, push_period: float | None, *, sample_s: float = 1.0,
-        start_timeout: float = 120.0, rt_priority: int | None = None) -> dict[str, Any]:
+        start_timeout: float = 120.0, rt_priority: int | None = None,
+        cycle_logs: bool = False) -> dict[str, Any]:
     """Run the soak and return its report (also written to ``out/soak.json`` and ``soak.txt``).
 
     Args:
@@ -231,6 +236,9 @@ def run(cell_src: Path, out: Path, duration: float, push_period: float | None, *
         start_timeout: Longest wait for the first commanding session [s].
         rt_priority: Run drivers and controllers under SCHED_FIFO at this priority, the driver on
             the first CPU and the controller on the second (None: as the cell says).
+        cycle_logs: Log every cycle in each driver and controller, sample the host's steal
+            time, and attribute every bad cycle (``attribution`` per robot in the report;
+            `service.nodes.cycle_report`).
     """
     cell, info = prepare(cell_src, out, duration, push_period, rt_priority)
     info["rt_priority"] = rt_priority
@@ -246,14 +254,20 @@ def run(cell_src: Path, out: Path, duration: float, push_period: float | None, *
         return p
 
     add("monitor", "monitor", ["monitor", str(cell), "--rrd", str(out / "cell.rrd")])
+    def clog(name: str) -> list[str]:
+        return ["--cycle-log", str(out / f"{name}.cycles.npy")] if cycle_logs else []
+
     for r in robots:
         add(f"{r}.driver", "driver", ["driver", str(cell), "--robot", r, "--duration", repr(duration),
-                                      "--summary", str(out / f"{r}.driver.json")])
+                                      "--summary", str(out / f"{r}.driver.json"), *clog(f"{r}.driver")])
     if data.get("geometry") is not None:
         add("geometry", "geometry", ["geometry", str(cell), "--summary", str(out / "geometry.json")])
     for r in robots:
         add(f"{r}.controller", "controller", ["controller", str(cell), "--robot", r,
-                                              "--summary", str(out / f"{r}.controller.json")])
+                                              "--summary", str(out / f"{r}.controller.json"),
+                                              *clog(f"{r}.controller")])
+    cpus = sorted(os.sched_getaffinity(0))
+    sampler = StealSampler(cpus).start() if cycle_logs else None
     t_start = time.monotonic()
     for p in procs:
         p.start()
@@ -279,6 +293,7 @@ def run(cell_src: Path, out: Path, duration: float, push_period: float | None, *
             for p in procs:
                 if p.role == role:
                     codes[p.name] = p.stop()
+    steal = None if sampler is None else sampler.stop()
     t_warm = min(60.0, duration / 5.0)
     report: dict[str, Any] = {"duration_s": duration, "cell": info, "exit_codes": codes, "warm_s": t_warm,
                               "bounds": BOUNDS, "drivers": {}, "controllers": {}, "rss": {},
@@ -305,6 +320,8 @@ def run(cell_src: Path, out: Path, duration: float, push_period: float | None, *
         }
         c = _read_json(out / f"{r}.controller.json")
         report["controllers"][r] = {k: c.get(k) for k in ("cycles", "late", "commanding", "state", "errors")}
+        if steal is not None:
+            report["drivers"][r]["attribution"] = _attribute(out, r, data, cpus, steal)
     for p in procs:
         report["rss"][p.name] = rss_growth(p.rss, t_warm)
     rrd = out / "cell.rrd"
@@ -327,6 +344,23 @@ def run(cell_src: Path, out: Path, duration: float, push_period: float | None, *
     return report
 
 
+def _attribute(out: Path, robot: str, cell: dict[str, Any], cpus: list[int],
+               steal: Any) -> dict[str, Any] | None:
+    """The bad cycles of one robot by cause, beside the steal on its driver's and controller's CPUs."""
+    d_path, c_path = out / f"{robot}.driver.cycles.npy", out / f"{robot}.controller.cycles.npy"
+    if not (d_path.is_file() and c_path.is_file()):
+        return None
+    entry = next(r for r in cell["robots"] if r["name"] == robot)
+
+    def cpu_of(role: str, default: int) -> int:
+        pinned = (entry.get(role) or {}).get("cpu") or []
+        return pinned[0] if pinned and pinned[0] in cpus else default
+
+    cols = (1 + cpus.index(cpu_of("driver", cpus[0])), 1 + cpus.index(cpu_of("controller", cpus[-1])))
+    return attribute(load_cycles(d_path, DRIVER_FIELDS), load_cycles(c_path, CONTROLLER_FIELDS),
+                     steal=steal, steal_cols=cols)
+
+
 def format_report(report: dict[str, Any]) -> str:
     """The text form of a soak report."""
     s = report["summary"]
@@ -345,6 +379,13 @@ def format_report(report: dict[str, Any]) -> str:
                      f"session drops {d['session_drops']}, "
                      f"connects {d['connects']}, overruns {d['overruns']}, reply p50/p99 "
                      f"{lat.get('p50', float('nan')):.0f}/{lat.get('p99', float('nan')):.0f} µs")
+        a = d.get("attribution")
+        if a:
+            st = a.get("steal", {})
+            lines.append(f"    bad cycles by cause {a['by_cause']}, outages (>= 3 states late in a row) "
+                         f"{a['outages']['count']} of {a['outages']['cycles']} cycles; steal "
+                         f"{st.get('driver_cpu_ms', 0):.0f} / {st.get('controller_cpu_ms', 0):.0f} ms on the "
+                         f"driver's / controller's CPU")
     for r, c in report["controllers"].items():
         lines.append(f"  {r} controller: {c['cycles']} cycles, late {c['late']}")
     lines.append(f"  RSS (at {report['warm_s']:.0f} s -> end):")
@@ -373,8 +414,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rt", type=int, metavar="PRIORITY",
                     help="drivers and controllers under SCHED_FIFO at PRIORITY, each on a CPU of its own "
                          "(needs the privilege; for a machine shared with other work)")
+    ap.add_argument("--cycle-logs", action="store_true",
+                    help="log every cycle, sample the host's steal time and attribute each bad cycle")
     args = ap.parse_args(argv)
-    report = run(args.cell, args.out.resolve(), args.duration, args.push_period, rt_priority=args.rt)
+    report = run(args.cell, args.out.resolve(), args.duration, args.push_period, rt_priority=args.rt,
+                 cycle_logs=args.cycle_logs)
     print(format_report(report), end="")
     print(f"report: {args.out / 'soak.json'}")
     return 0 if report["ok"] else 1

@@ -59,12 +59,15 @@ def test_soak_60s(tmp_path: Path) -> None:
     """60 s of the default cell under repeated pushes: issue 8's soak bounds."""
     soak = _soak()
     rt = 50 if os.geteuid() == 0 else None
-    report = soak.run(ROOT / "configs" / "cells" / "default.yaml", tmp_path, 60.0, None, rt_priority=rt)
+    report = soak.run(ROOT / "configs" / "cells" / "default.yaml", tmp_path, 60.0, None, rt_priority=rt,
+                      cycle_logs=True)
     print("\n" + soak.format_report(report))
     s = report["summary"]
     d = report["drivers"]["iiwa"]
     assert d["commanding_cycles"] >= 60000, d
     assert report["recording_bytes"] > 0
+    a = d["attribution"]  # every bad cycle has a cause
+    assert a["cycles"] == d["cycles"] and sum(a["by_cause"].values()) == a["bad"]
     for name in ("iiwa.driver", "iiwa.controller"):
         assert report["rss"][name]["growth_pct"] is not None
     assert s["session_drops"] == 0, s
