@@ -384,7 +384,6 @@ class ControllerNode:
         """Heartbeat, status queries, peer watching and the stale-state check."""
         presence.tick(now)
         self._driver = watch.update(now)
-        self.steal.update(now)
         if self._cp_watch is not None:
             self._geometry_state = self._cp_watch.update(now)
         silent = now - self.last_at > self.cell.timing.stale_timeout
@@ -398,6 +397,7 @@ class ControllerNode:
             with self._lock:
                 self._housekeeping(time.perf_counter(), presence, watch)
                 failure = self._failure
+            self.steal.update(time.perf_counter())  # outside the lock: a read takes ~30 µs
             if failure is not None:
                 raise failure
 
@@ -467,6 +467,7 @@ class ControllerNode:
                 self._answer(batch, t_arr, stop)
                 if self._lead > 0.0 and self.last_seq is not None:
                     self._track_phase(t_arr, self.last_seq)
+            self.steal.update(time.perf_counter())  # after the answer, off its latency
 
     def _recv_led(self, inbox: Inbox, house: float) -> list[Any]:
         """``timing.spin_lead``: block until just before the next state is due, then poll for it.
