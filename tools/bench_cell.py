@@ -53,9 +53,7 @@ import yaml
 
 from drivers.mujoco_fri.config import QualityConfig
 from service.config.cell import TimingConfig
-from service.nodes.cycle_log import CONTROLLER_FIELDS, DRIVER_FIELDS
-from service.nodes.cycle_log import load as load_cycles
-from service.nodes.cycle_report import Thresholds, attribute
+from service.nodes.cycle_report import Thresholds, attribute_logs
 from service.nodes.host_steal import StealSampler
 from service.nodes.host_tuning import HostSettings
 
@@ -455,16 +453,14 @@ def run_cell(cell: Path, tmp: Path, tag: str, driver_args: list[str], timeout: f
     st: dict[str, Any] = json.loads(summary.read_text())
     if cycle_cpus is not None and steal is not None and drv_cycles.is_file() and ctl_cycles.is_file():
         cpus = sorted(set(cycle_cpus))
-        cols = (1 + cpus.index(cycle_cpus[0]), 1 + cpus.index(cycle_cpus[1]))
-        steal_path = tmp / f"steal_{tag}.npy"  # rows: t, driver CPU, controller CPU (cycle_report.py)
-        np.save(steal_path, np.column_stack([steal[:, 0], steal[:, cols[0]], steal[:, cols[1]]]))
-        st["cycle_logs"] = {"driver": str(drv_cycles), "controller": str(ctl_cycles),
-                            "steal": str(steal_path)}
         dt = 1e-3  # the scenarios' period; grading and window are the configs' defaults
         th = Thresholds(late=QualityConfig().late_fraction * dt, window=TimingConfig().reply_window * dt)
-        st["attribution"] = attribute(load_cycles(drv_cycles, DRIVER_FIELDS),
-                                      load_cycles(ctl_cycles, CONTROLLER_FIELDS),
-                                      thresholds=th, steal=steal, steal_cols=cols)
+        st["attribution"] = attribute_logs(drv_cycles, ctl_cycles, steal, cpus, *cycle_cpus, thresholds=th)
+        steal_path = tmp / f"steal_{tag}.npy"  # rows: t, driver CPU, controller CPU (cycle_report.py)
+        cols = [0, 1 + cpus.index(cycle_cpus[0]), 1 + cpus.index(cycle_cpus[1])]
+        np.save(steal_path, steal[:, cols])
+        st["cycle_logs"] = {"driver": str(drv_cycles), "controller": str(ctl_cycles),
+                            "steal": str(steal_path)}
     st["latency_all_us"] = stats_us(np.load(lat))
     if ctl_summary.is_file():
         c = json.loads(ctl_summary.read_text())
@@ -549,7 +545,8 @@ def main() -> int:
                 results["realtime"][f"{placement}/{solver}"] = {"skipped": err[-300:]}
                 print(f"[{placement}] {solver}: skipped: {err[-300:]}", flush=True)
                 continue
-            cpus = (0 if drv_cpu is None else drv_cpu, 1 if ctl_cpu is None else ctl_cpu)
+            own = sorted(os.sched_getaffinity(0))  # unpinned processes: steal of the first two CPUs
+            cpus = (own[0] if drv_cpu is None else drv_cpu, own[1 % len(own)] if ctl_cpu is None else ctl_cpu)
             st = run_cell(cell, tmp, tag, ["--duration", str(a.duration)], timeout=a.duration * 2 + 30,
                           cycle_cpus=cpus if a.cycle_logs else None)
             res = realtime_result(st)

@@ -44,9 +44,7 @@ from typing import IO, Any
 
 import yaml
 
-from service.nodes.cycle_log import CONTROLLER_FIELDS, DRIVER_FIELDS
-from service.nodes.cycle_log import load as load_cycles
-from service.nodes.cycle_report import attribute
+from service.nodes.cycle_report import attribute_logs
 from service.nodes.host_steal import StealSampler
 from service.nodes.host_tuning import HostSettings
 
@@ -356,9 +354,8 @@ def _attribute(out: Path, robot: str, cell: dict[str, Any], cpus: list[int],
         pinned = (entry.get(role) or {}).get("cpu") or []
         return pinned[0] if pinned and pinned[0] in cpus else default
 
-    cols = (1 + cpus.index(cpu_of("driver", cpus[0])), 1 + cpus.index(cpu_of("controller", cpus[-1])))
-    return attribute(load_cycles(d_path, DRIVER_FIELDS), load_cycles(c_path, CONTROLLER_FIELDS),
-                     steal=steal, steal_cols=cols)
+    return attribute_logs(d_path, c_path, steal, cpus, cpu_of("driver", cpus[0]),
+                          cpu_of("controller", cpus[-1]))
 
 
 def format_report(report: dict[str, Any]) -> str:

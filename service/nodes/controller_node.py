@@ -397,7 +397,7 @@ class ControllerNode:
             with self._lock:
                 self._housekeeping(time.perf_counter(), presence, watch)
                 failure = self._failure
-            self.steal.update(time.perf_counter())  # outside the lock: a read takes ~30 µs
+            self.steal.update(time.perf_counter())  # outside the lock: a read takes ~20 µs
             if failure is not None:
                 raise failure
 

@@ -23,11 +23,13 @@ driver's or the controller's CPU, beside the share of all cycles that do (the ba
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from service.errors import PhriError
+from service.nodes.cycle_log import CONTROLLER_FIELDS, DRIVER_FIELDS, load
 
 CAUSES = ("robot_side", "state_late", "compute_late", "unknown")
 
@@ -79,12 +81,11 @@ def _near_ticks(t: np.ndarray, steal: np.ndarray, col: int, half: float) -> np.n
     return hit
 
 
-def _runs(mask: np.ndarray) -> np.ndarray:
-    """Lengths of the runs of consecutive True in ``mask``."""
-    if not mask.any():
-        return np.zeros(0, dtype=int)
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First index and length of each run of consecutive True in ``mask``."""
     d = np.diff(np.r_[0, mask.astype(np.int8), 0])
-    return np.flatnonzero(d == -1) - np.flatnonzero(d == 1)
+    starts = np.flatnonzero(d == 1)
+    return starts, np.flatnonzero(d == -1) - starts
 
 
 def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresholds | None = None,
@@ -147,9 +148,9 @@ def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresho
         "latency_split_us": {"controller_part": _pct(ctl_part * 1e6),
                              "robot_part": _pct(reply_part * 1e6)},
     }
-    runs = _runs(state)
-    long_runs = runs[runs >= 3]
-    out["outages"] = {"count": int(long_runs.size), "cycles": int(long_runs.sum()),
+    starts, runs = _runs(state)
+    outage = runs >= 3
+    out["outages"] = {"count": int(outage.sum()), "cycles": int(runs[outage].sum()),
                       "longest": int(runs.max()) if runs.size else 0}
     if steal is not None and steal.shape[0] >= 2:
         d_col, c_col = steal_cols
@@ -165,16 +166,31 @@ def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresho
             "bad_near_tick": float(near[bad].mean()) if n_bad else 0.0,
             "near_tick_by_cause": {c: float(near[(cause == i) & bad].mean()) if ((cause == i) & bad).any()
                                    else 0.0 for i, c in enumerate(CAUSES)},
-            "outages_near_controller_tick": _outage_share(state, runs, near_c),
+            "outages_near_controller_tick": float(near_c[starts[outage]].mean()) if outage.any() else 0.0,
         }
     return out
 
 
-def _outage_share(state: np.ndarray, runs: np.ndarray, near: np.ndarray) -> float:
-    """Share of the outages (runs of >= 3 ``state_late`` cycles) with a steal tick near their start."""
-    if not runs.size:
-        return 0.0
-    d = np.diff(np.r_[0, state.astype(np.int8), 0])
-    starts = np.flatnonzero(d == 1)
-    long_starts = starts[runs >= 3]
-    return float(near[long_starts].mean()) if long_starts.size else 0.0
+def attribute_logs(driver_log: Path, controller_log: Path, steal: np.ndarray | None, steal_cpus: list[int],
+                   driver_cpu: int, controller_cpu: int, *,
+                   thresholds: Thresholds | None = None) -> dict[str, Any]:
+    """`attribute` of two ``--cycle-log`` files, with steal sampled on ``steal_cpus``.
+
+    Args:
+        driver_log: The driver's cycle log.
+        controller_log: The controller's cycle log.
+        steal: `StealSampler.stop` rows for ``steal_cpus`` (None: no steal figures).
+        steal_cpus: The sampler's CPUs, in its column order.
+        driver_cpu: The driver's CPU (one of ``steal_cpus``).
+        controller_cpu: The controller's CPU (one of ``steal_cpus``).
+        thresholds: What counts as bad (default `Thresholds()`).
+
+    Raises:
+        PhriError: A log that cannot be read or has other columns, or a CPU not sampled.
+    """
+    if driver_cpu not in steal_cpus or controller_cpu not in steal_cpus:
+        raise PhriError(f"cycle report: CPUs {driver_cpu} / {controller_cpu} not among the sampled "
+                        f"{steal_cpus}")
+    cols = (1 + steal_cpus.index(driver_cpu), 1 + steal_cpus.index(controller_cpu))
+    return attribute(load(driver_log, DRIVER_FIELDS), load(controller_log, CONTROLLER_FIELDS),
+                     thresholds=thresholds, steal=steal, steal_cols=cols)
