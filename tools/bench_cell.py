@@ -369,7 +369,7 @@ def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, 
 def write_cell(tmp: Path, scenario: Path, solver: dict[str, Any], mode: str, drv_cpu: int | None,
                ctl_cpu: int | None, spin: float, tag: str, rt: int | None = None, lead: float = 0.0,
                controller_rt: bool = True, stack: str = "two", lowlatency: bool = False,
-               cross_bus: bool = False) -> Path:
+               cross_bus: bool = False, every: dict[str, int] | None = None) -> Path:
     sc = yaml.safe_load(scenario.read_text(encoding="utf-8"))
     sc["robot"] = str((scenario.parent / sc["robot"]).resolve())
     sc["controller"]["solver"] = solver
@@ -399,7 +399,8 @@ def write_cell(tmp: Path, scenario: Path, solver: dict[str, Any], mode: str, drv
         if controller_rt:
             ctl["rt_priority"] = rt
     cell = {"name": "bench", "timing": {"mode": mode, "spin": spin, "spin_lead": lead},
-            "robots": [{"name": "iiwa", "scenario": str(sc_path), "driver": drv, "controller": ctl}],
+            "robots": [{"name": "iiwa", "scenario": str(sc_path), "driver": drv, "controller": ctl,
+                        **(every or {})}],
             "monitor": {"enabled": False}}
     if lowlatency:
         cell["bus"] = {"lowlatency": True}
@@ -512,7 +513,11 @@ def main() -> int:
                          "(each with an optional -rt or -drt)")
     ap.add_argument("--lead", type=float, default=LEAD, help="timing.spin_lead of split-lead placements [s]")
     ap.add_argument("--lowlatency", action="store_true", help="the cells use Zenoh's low-latency transport")
-    ap.add_argument("--lockstep-cycles", type=int, default=5000)
+    ap.add_argument("--diag-every", type=int, default=None,
+                    help="the controller's diagnostics every N-th cycle (default: the cell's default)")
+    ap.add_argument("--truth-every", type=int, default=None,
+                    help="the driver's ground truth every N-th cycle, 0: never (default: the cell's default)")
+    ap.add_argument("--lockstep-cycles", type=int, default=5000, help="cycles per lockstep run (0: no lockstep runs)")
     ap.add_argument("--lockstep-placements", default="split,same", help="placements of the lockstep runs")
     ap.add_argument("--cycle-logs", action="store_true",
                     help="realtime runs: log every cycle in both processes, sample the host's steal "
@@ -526,6 +531,8 @@ def main() -> int:
                                "load_avg_start": os.getloadavg(), "realtime": {}, "floors": {},
                                "lockstep": {}, "host": HostSettings.read().as_dict()}
     solvers = [s for s in a.solvers.split(",") if s]
+    every = {k: v for k, v in (("diag_every", a.diag_every), ("truth_every", a.truth_every)) if v is not None}
+    results["every"] = every
     for placement in [p for p in a.placements.split(",") if p]:
         drv_cpu, ctl_cpu, spin, rt = placement_cpus(placement)
         floors = {}
@@ -539,7 +546,7 @@ def main() -> int:
             cell = write_cell(tmp, a.scenario, {"kind": solver}, "realtime", drv_cpu, ctl_cpu, spin, tag, rt,
                               placement_lead(placement, a.lead), controller_rt=not placement.endswith("-drt"),
                               stack=a.stack, lowlatency=a.lowlatency,
-                              cross_bus=placement_cross_bus(placement))
+                              cross_bus=placement_cross_bus(placement), every=every)
             err = check_scenario(cell)
             if err:
                 results["realtime"][f"{placement}/{solver}"] = {"skipped": err[-300:]}
@@ -552,12 +559,12 @@ def main() -> int:
             res = realtime_result(st)
             results["realtime"][f"{placement}/{solver}"] = res
             print(f"[{placement}] {solver}: {json.dumps(res)}", flush=True)
-    for placement in [p for p in a.lockstep_placements.split(",") if p]:
+    for placement in [p for p in a.lockstep_placements.split(",") if p and a.lockstep_cycles > 0]:
         drv_cpu, ctl_cpu, spin, rt = placement_cpus(placement)
         for solver in solvers:
             tag = f"ls_{placement}_{solver}"
             cell = write_cell(tmp, a.scenario, {"kind": solver}, "lockstep", drv_cpu, ctl_cpu, spin, tag, rt,
-                              stack=a.stack, lowlatency=a.lowlatency)
+                              stack=a.stack, lowlatency=a.lowlatency, every=every)
             if check_scenario(cell):
                 results["lockstep"][f"{placement}/{solver}"] = {"skipped": True}
                 continue

@@ -382,7 +382,7 @@ def format_report(report: dict[str, Any]) -> str:
             lines.append(f"    bad cycles by cause {a['by_cause']}, outages (>= 3 states late in a row) "
                          f"{a['outages']['count']} of {a['outages']['cycles']} cycles; steal "
                          f"{st.get('driver_cpu_ms', 0):.0f} / {st.get('controller_cpu_ms', 0):.0f} ms on the "
-                         f"driver's / controller's CPU")
+                         f"driver's / controller's CPU; compute-late answers {a['compute_late_split']}")
     for r, c in report["controllers"].items():
         lines.append(f"  {r} controller: {c['cycles']} cycles, late {c['late']}")
     lines.append(f"  RSS (at {report['warm_s']:.0f} s -> end):")

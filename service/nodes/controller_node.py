@@ -409,7 +409,7 @@ class ControllerNode:
                 return
             try:
                 if self.cycle_log is not None:
-                    self.cycle_log.add(math.nan, t_arr, 1, math.nan, math.nan, math.nan, math.nan)
+                    self.cycle_log.add(math.nan, t_arr, 1, math.nan, math.nan, math.nan, math.nan, math.nan)
                 if not self._backlogged(sample, t_arr):
                     self._answer([sample], t_arr)
             except Exception as exc:  # reported by the main loop, which then stops the process
@@ -459,7 +459,7 @@ class ControllerNode:
             batch = self._recv_led(inbox, house) if self._lead > 0.0 else inbox.recv_batch(house, spin=spin)
             t_arr = time.perf_counter()
             if clog is not None:
-                clog.add(t_wait, t_arr, len(batch), time.thread_time() - cpu, math.nan, math.nan, math.nan)
+                clog.add(t_wait, t_arr, len(batch), time.thread_time() - cpu, math.nan, math.nan, math.nan, math.nan)
             if t_arr >= next_house or not batch:
                 next_house = t_arr + _HOUSEKEEPING
                 self._housekeeping(t_arr, presence, watch)
@@ -507,6 +507,7 @@ class ControllerNode:
 
     def _answer(self, batch: list[Any], t_arr: float, stop: StopFlag | None = None) -> None:
         """Answer the newest valid state of ``batch`` (received at ``t_arr``) with a command."""
+        cpu = time.thread_time() if self.cycle_log is not None else 0.0
         msg = self._newest_valid(batch)
         if msg is None:
             return
@@ -528,7 +529,7 @@ class ControllerNode:
         reply_us = (t_sent - t_arr) * 1e6
         if self.cycle_log is not None:
             self.cycle_log.set_last(4, msg.seq, t_sent, self.ctrl.status.compute_us if self.ctrl.commanding
-                                    else math.nan)
+                                    else math.nan, time.thread_time() - cpu)
         self._last_cmd = payload  # the encoder's buffer: unchanged until the next new state
         self._last_msg = msg
         self.last_seq = msg.seq

@@ -28,7 +28,7 @@ DRIVER_FIELDS = ("seq", "t_due", "t_pub", "t_reply", "t_sent", "session_state", 
 state was published, when the reply for it arrived (NaN: none within the reply window), the
 reply's sender stamp (NaN: none) [s]; session state and quality of the published state."""
 
-CONTROLLER_FIELDS = ("t_wait", "t_take", "batch", "cpu_wait", "seq", "t_sent", "compute_us")
+CONTROLLER_FIELDS = ("t_wait", "t_take", "batch", "cpu_wait", "seq", "t_sent", "compute_us", "cpu_answer")
 """Controller row: when it started waiting for a state (NaN: callback dispatch), when it took
 one [s]; states in the batch taken (0: a housekeeping wake-up); its main thread's CPU time during
 the wait [s] (NaN: callback dispatch); the counter it answered (NaN: none), when sending the

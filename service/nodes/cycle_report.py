@@ -15,6 +15,10 @@ the reply's way into the driver (stamp to arrival). Each bad cycle gets the firs
   sending) made the reply late;
 - ``unknown``: the controller logged nothing to compare with (e.g. it was not running).
 
+A ``compute_late`` cycle is further told apart by the answering thread's CPU time: ``preempted``
+when the take-to-send wall time exceeds that CPU time by more than ``preempted`` (the thread was
+off its CPU: another process, an interrupt, the host), else ``on_cpu`` (the work itself was slow).
+
 With the host's steal counters sampled beside the run (`service.nodes.host_steal`), it also
 says how many bad cycles of each cause lie within ``steal_window`` of a tick of steal on the
 driver's or the controller's CPU, beside the share of all cycles that do (the base rate).
@@ -46,6 +50,8 @@ class Thresholds:
         reply_late: A reply arriving more than this after its send stamp was held up on its
             way [s].
         steal_window: Half-width of the window around a steal tick [s].
+        preempted: A compute-late answer whose wall time exceeds its CPU time by more than this
+            was preempted [s].
     """
 
     late: float = 0.5e-3
@@ -53,6 +59,7 @@ class Thresholds:
     state_late: float = 0.25e-3
     reply_late: float = 0.25e-3
     steal_window: float = 0.025
+    preempted: float = 0.1e-3
 
 
 def _pct(x: np.ndarray) -> dict[str, float]:
@@ -102,7 +109,9 @@ def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresho
     Returns:
         ``cycles``, ``bad``, ``bad_fraction``, ``by_cause`` (counts), ``latency_split_us`` (the
         latency's controller part, publication to the reply's send stamp, and its robot part,
-        send stamp to arrival), ``outages`` (runs of three or more consecutive ``state_late``
+        send stamp to arrival), ``compute_late_split`` (``preempted`` / ``on_cpu`` counts),
+        ``answer_us`` (the controller's take-to-send wall and CPU time, of all answers and of the
+        compute-late ones), ``outages`` (runs of three or more consecutive ``state_late``
         cycles: count, cycles, longest) and, with ``steal``, ``steal`` (stolen ms on each CPU, the
         share of bad cycles of each cause near a tick, and the base rate).
 
@@ -119,9 +128,12 @@ def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresho
     answered = controller[np.isfinite(controller["seq"])]
     take = np.full(seq.size, np.nan)
     sent = np.full(seq.size, np.nan)
+    own = np.full(seq.size, np.nan)  # the controller's take-to-send wall time of the exact answer
+    cpu = np.full(seq.size, np.nan)
     if answered.size:
         order = np.argsort(answered["seq"], kind="stable")
         a_seq, a_take, a_sent = answered["seq"][order], answered["t_take"][order], answered["t_sent"][order]
+        a_cpu = answered["cpu_answer"][order]
         # the controller's row of each counter, else the row that answered the next newer one
         # (its batch held the unanswered state)
         j = np.searchsorted(a_seq, seq)
@@ -130,6 +142,8 @@ def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresho
         take[inside] = a_take[jj[inside]]
         exact = inside & (a_seq[jj] == seq)
         sent[exact] = a_sent[jj[exact]]
+        own[exact] = a_sent[jj[exact]] - a_take[jj[exact]]
+        cpu[exact] = a_cpu[jj[exact]]
     sent = np.where(np.isfinite(driver["t_sent"]), driver["t_sent"], sent)
     ctl_part = sent - t_pub
     reply_part = driver["t_reply"] - sent
@@ -140,6 +154,7 @@ def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresho
     compute = bad & ~state & ~robot & np.isfinite(take)
     cause[robot], cause[state], cause[compute] = 0, 1, 2
     n_bad = int(bad.sum())
+    preempted = compute & (own - cpu > th.preempted)
     out: dict[str, Any] = {
         "cycles": int(seq.size),
         "bad": n_bad,
@@ -147,6 +162,9 @@ def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresho
         "by_cause": {c: int(((cause == i) & bad).sum()) for i, c in enumerate(CAUSES)},
         "latency_split_us": {"controller_part": _pct(ctl_part * 1e6),
                              "robot_part": _pct(reply_part * 1e6)},
+        "compute_late_split": {"preempted": int(preempted.sum()), "on_cpu": int((compute & ~preempted).sum())},
+        "answer_us": {"wall": _pct(own * 1e6), "cpu": _pct(cpu * 1e6),
+                      "compute_late_wall": _pct(own[compute] * 1e6), "compute_late_cpu": _pct(cpu[compute] * 1e6)},
     }
     starts, runs = _runs(state)
     outage = runs >= 3

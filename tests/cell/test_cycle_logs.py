@@ -54,6 +54,10 @@ def test_cycle_logs_of_a_lockstep_cell_agree_with_each_other_and_the_processes_l
     assert np.all(drv_t["t_pub"][k] <= answered["t_take"][i])
     assert np.all(answered["t_take"][i] <= stamp) and np.all(stamp <= answered["t_sent"][i])
     assert np.all(stamp <= drv_t["t_reply"][k])
+    # the answering thread's CPU time is positive and at most the answer's wall time (it also
+    # holds the few µs of logging after the send)
+    cpu = answered["cpu_answer"]
+    assert np.all(cpu > 0.0) and np.all(cpu <= answered["t_sent"] - answered["t_take"] + 50e-6)
     # its compute column is its compute log (the commanding cycles, in order)
     c = answered["compute_us"]
     np.testing.assert_allclose(c[np.isfinite(c)], np.load(comp))
@@ -79,7 +83,7 @@ def test_cycle_report_tool_reads_the_logs_and_names_bad_input(tmp_path):
         t = 5.0 + k * 1e-3
         late = 0.7e-3 if k == 4 else 0.0
         d.add(k, t, t, t + 0.2e-3 + late, t + 0.15e-3 + late, 4, 3)
-        c.add(t, t + 0.05e-3, 1, 0.0, k, t + 0.16e-3 + late, 100.0)
+        c.add(t, t + 0.05e-3, 1, 0.0, k, t + 0.16e-3 + late, 100.0, 0.11e-3)
     d.save(tmp_path / "d.npy")
     c.save(tmp_path / "c.npy")
     tool = [sys.executable, str(ROOT / "tools" / "cycle_report.py")]

@@ -115,6 +115,11 @@ def _build(n: int, *, robot: set[int], state: set[int], compute: set[int], skipp
     answered = np.ones(n, dtype=bool)
     answered[list(skipped | silent)] = False
     reply[~answered] = math.nan
+    # the answering thread's CPU time: the usual 140 µs, all of a slow answer (even ``compute``
+    # counters) or 150 µs of a preempted one (odd ones, and the ``edge`` ones)
+    def cpu_answer(k: int) -> float:
+        return (sent[k] - take[k] - 10e-6) if k in compute and k % 2 == 0 else 140e-6 if k not in compute else 150e-6
+
     d = CycleLog(DRIVER_FIELDS, n)
     c = CycleLog(CONTROLLER_FIELDS, n)
     for k in range(n):
@@ -122,7 +127,7 @@ def _build(n: int, *, robot: set[int], state: set[int], compute: set[int], skipp
         d.add(k, t_pub[k] - 20e-6, t_pub[k], reply[k] if in_window else math.nan,
               sent[k] if in_window else math.nan, 4, 3)
         if answered[k]:
-            c.add(take[k] - 0.3e-3, take[k], 1, 0.28e-3, k, sent[k], 120.0)
+            c.add(take[k] - 0.3e-3, take[k], 1, 0.28e-3, k, sent[k], 120.0, cpu_answer(k))
     return d.table(), c.table()
 
 
@@ -138,6 +143,8 @@ def test_attribution_against_a_run_with_known_causes() -> None:
     assert r["by_cause"] == {"robot_side": 3, "state_late": 6 + 2, "compute_late": 4 + 2, "unknown": 1}
     assert r["bad"] == 18 and r["cycles"] == n and r["bad_fraction"] == pytest.approx(18 / n)
     assert r["outages"] == {"count": 1, "cycles": 6, "longest": 6}
+    # 50, 52 and 250 worked 590 µs; 51 and the edge ones 70, 71 were off their CPU for 290-450 µs
+    assert r["compute_late_split"] == {"preempted": 3, "on_cpu": 3}
     split = r["latency_split_us"]
     assert split["controller_part"]["p50"] == pytest.approx(190.0, abs=1.0)
     assert split["robot_part"]["p50"] == pytest.approx(40.0, abs=1.0)
