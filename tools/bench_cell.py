@@ -517,7 +517,8 @@ def main() -> int:
                     help="the controller's diagnostics every N-th cycle (default: the cell's default)")
     ap.add_argument("--truth-every", type=int, default=None,
                     help="the driver's ground truth every N-th cycle, 0: never (default: the cell's default)")
-    ap.add_argument("--lockstep-cycles", type=int, default=5000, help="cycles per lockstep run (0: no lockstep runs)")
+    ap.add_argument("--lockstep-cycles", type=int, default=5000,
+                    help="cycles per lockstep run (0: no lockstep runs)")
     ap.add_argument("--lockstep-placements", default="split,same", help="placements of the lockstep runs")
     ap.add_argument("--cycle-logs", action="store_true",
                     help="realtime runs: log every cycle in both processes, sample the host's steal "

@@ -459,7 +459,8 @@ class ControllerNode:
             batch = self._recv_led(inbox, house) if self._lead > 0.0 else inbox.recv_batch(house, spin=spin)
             t_arr = time.perf_counter()
             if clog is not None:
-                clog.add(t_wait, t_arr, len(batch), time.thread_time() - cpu, math.nan, math.nan, math.nan, math.nan)
+                clog.add(t_wait, t_arr, len(batch), time.thread_time() - cpu,
+                         math.nan, math.nan, math.nan, math.nan)
             if t_arr >= next_house or not batch:
                 next_house = t_arr + _HOUSEKEEPING
                 self._housekeeping(t_arr, presence, watch)

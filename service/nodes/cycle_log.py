@@ -33,7 +33,11 @@ CONTROLLER_FIELDS = ("t_wait", "t_take", "batch", "cpu_wait", "seq", "t_sent", "
 one [s]; states in the batch taken (0: a housekeeping wake-up); its main thread's CPU time during
 the wait [s] (NaN: callback dispatch); the counter it answered (NaN: none), when sending the
 reply returned (NaN: no reply; the reply may arrive before) [s]; ``Controller.step`` time [µs]
-(NaN: not commanding)."""
+(NaN: not commanding); the answering thread's CPU time from taking the state to the end of
+sending [s] (NaN: no reply): well below ``t_sent - t_take`` means the answer was preempted, not
+slow. (A thread that moves between CPUs, as Zenoh's in callback dispatch, can read up to ~0.1 ms
+over its wall time, from the kernel's per-CPU clocks; the pinned main thread of loop dispatch
+reads true.)"""
 
 
 class CycleLog:

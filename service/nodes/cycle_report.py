@@ -162,9 +162,11 @@ def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresho
         "by_cause": {c: int(((cause == i) & bad).sum()) for i, c in enumerate(CAUSES)},
         "latency_split_us": {"controller_part": _pct(ctl_part * 1e6),
                              "robot_part": _pct(reply_part * 1e6)},
-        "compute_late_split": {"preempted": int(preempted.sum()), "on_cpu": int((compute & ~preempted).sum())},
+        "compute_late_split": {"preempted": int(preempted.sum()),
+                               "on_cpu": int((compute & ~preempted).sum())},
         "answer_us": {"wall": _pct(own * 1e6), "cpu": _pct(cpu * 1e6),
-                      "compute_late_wall": _pct(own[compute] * 1e6), "compute_late_cpu": _pct(cpu[compute] * 1e6)},
+                      "compute_late_wall": _pct(own[compute] * 1e6),
+                      "compute_late_cpu": _pct(cpu[compute] * 1e6)},
     }
     starts, runs = _runs(state)
     outage = runs >= 3

@@ -54,10 +54,13 @@ def test_cycle_logs_of_a_lockstep_cell_agree_with_each_other_and_the_processes_l
     assert np.all(drv_t["t_pub"][k] <= answered["t_take"][i])
     assert np.all(answered["t_take"][i] <= stamp) and np.all(stamp <= answered["t_sent"][i])
     assert np.all(stamp <= drv_t["t_reply"][k])
-    # the answering thread's CPU time is positive and at most the answer's wall time (it also
-    # holds the few µs of logging after the send)
+    # the answering thread's CPU time is positive and at most the answer's wall time (plus the few
+    # µs of logging after the send); on a thread that moves between CPUs (Zenoh's, in callback
+    # dispatch) the kernel's per-CPU clocks put single answers up to ~0.1 ms over
     cpu = answered["cpu_answer"]
-    assert np.all(cpu > 0.0) and np.all(cpu <= answered["t_sent"] - answered["t_take"] + 50e-6)
+    wall = answered["t_sent"] - answered["t_take"]
+    assert np.all(cpu > 0.0) and np.all(cpu <= wall + 0.25e-3)
+    assert np.mean(cpu <= wall + 20e-6) >= 0.99
     # its compute column is its compute log (the commanding cycles, in order)
     c = answered["compute_us"]
     np.testing.assert_allclose(c[np.isfinite(c)], np.load(comp))

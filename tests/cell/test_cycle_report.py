@@ -118,7 +118,9 @@ def _build(n: int, *, robot: set[int], state: set[int], compute: set[int], skipp
     # the answering thread's CPU time: the usual 140 µs, all of a slow answer (even ``compute``
     # counters) or 150 µs of a preempted one (odd ones, and the ``edge`` ones)
     def cpu_answer(k: int) -> float:
-        return (sent[k] - take[k] - 10e-6) if k in compute and k % 2 == 0 else 140e-6 if k not in compute else 150e-6
+        if k not in compute:
+            return 140e-6
+        return sent[k] - take[k] - 10e-6 if k % 2 == 0 else 150e-6
 
     d = CycleLog(DRIVER_FIELDS, n)
     c = CycleLog(CONTROLLER_FIELDS, n)
