@@ -18,6 +18,16 @@ Timing modes:
   controller that is gone or stalled (heartbeat) does not block it: those cycles count as
   missed and run at real time.
 
+Own motion (``motion: own``, a second robot as obstacle): the driver runs the scenario's
+controller itself, in its own loop, and applies its command at once (latency 0); there is no
+controller process, and commands on the bus are counted (``foreign_commands``) and ignored. In
+realtime it paces against the wall clock like any driver. In lockstep it steps with the cell's
+bus-commanded robots: after publishing its state of robot time t it waits until each of them
+published its state of t + dt (their cycle t is done, so the geometry process paired both
+robots' states of t), then steps; a robot whose states stop for ``lockstep_timeout`` no longer
+holds it back (it then runs at real time). Its controller cannot take critical points from the
+bus (a robot on its own motion does not avoid).
+
 The session is started the way a robot application would: the driver connects the FRI session
 at start (and again when a client answers an IDLE robot), and with ``auto_command`` requests
 the TORQUE overlay when the session is MONITORING_READY, after acknowledging a finished safety
@@ -41,7 +51,7 @@ import math
 import os
 import struct
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +65,7 @@ from drivers.fri.wire import (
     DecodeStats,
     MessageType,
     MonitoringEncoder,
+    decode_monitoring,
     pack_header,
     read_header,
 )
@@ -63,7 +74,11 @@ from service.bus.heartbeat import PeerState, PeerWatch
 from service.bus.inbox import Inbox
 from service.bus.presence import Presence
 from service.bus.session import close_session, open_session, undeclare
-from service.config.cell import CellConfig, Mode, RobotSetup
+from service.config.cell import CellConfig, Mode, RobotEntry, RobotSetup
+from service.constraints.bus_source import BusCriticalPointSource
+from service.constraints.obstacle import ObstacleConstraint
+from service.control.build import build_controller
+from service.control.controller import Controller
 from service.errors import PhriError, SimulationDiverged
 from service.model.snapshot import FloatArray
 from service.nodes.cycle_log import DRIVER_FIELDS, CycleLog
@@ -157,6 +172,21 @@ def decode_truth(data: bytes | bytearray | memoryview, *, n: int | None = None,
 
 
 @dataclass(slots=True)
+class _Leader:
+    """Lockstep, own motion: a bus-commanded robot of the cell this one steps with."""
+
+    entry: RobotEntry
+    robot_id: int
+    inbox: Inbox
+    time: float = -math.inf
+    """Robot time of its newest state [s]."""
+    arrived: float = 0.0
+    """When that state arrived (``time.perf_counter()``) [s]."""
+    seen: bool = False
+    lost: bool = False
+
+
+@dataclass(slots=True)
 class DriverCounters:
     """What the driver counts on top of the robot's own counters.
 
@@ -172,8 +202,11 @@ class DriverCounters:
         connects: FRI session (re)connections.
         recoveries: Safety stops acknowledged to start a new session.
         foreign_commands: Valid commands from a client other than the one the FRI session is
-            bound to (ignored: never handed to the robot).
+            bound to, or any command to a robot on its own motion (ignored: never handed to the
+            robot).
         bindings: Times the FRI session was bound to a client.
+        follow_lost: Lockstep, own motion: times a bus-commanded robot's states stopped for
+            ``lockstep_timeout`` (this robot then ran on at real time).
     """
 
     cycles: int = 0
@@ -188,6 +221,7 @@ class DriverCounters:
     recoveries: int = 0
     foreign_commands: int = 0
     bindings: int = 0
+    follow_lost: int = 0
     errors: list[str] = field(default_factory=list)
 
 
@@ -251,6 +285,23 @@ class DriverNode:
         self._bound_state = SessionState.IDLE
         self._state_enc = MonitoringEncoder(self.robot.n, setup.id)
         self._cmd_dec = CommandDecoder(self.robot.n, setup.id)
+        self.own: Controller | None = self._own_controller() if setup.entry.motion == "own" else None
+        self._leaders: list[_Leader] = []
+
+    def _own_controller(self) -> Controller:
+        """The controller of a robot on its own motion (run in this process).
+
+        Raises:
+            PhriError: Its stack takes critical points from the bus.
+        """
+        ctrl = build_controller(self.setup.scenario.controller, self.setup.robot, self.dt)
+        fed = [c.name for c in ctrl.constraints
+               if isinstance(c, ObstacleConstraint) and isinstance(c.source, BusCriticalPointSource)]
+        if fed:
+            raise PhriError(f"robot {self.setup.entry.name}: motion 'own' runs its controller in the driver, "
+                            f"which takes no critical points from the bus (constraints {fed}); use "
+                            "motion 'bus' for a robot that avoids")
+        return ctrl
 
     # ------------------------------------------------------------------ status
 
@@ -290,7 +341,8 @@ class DriverNode:
             "wall_end": self.wall_end,
             "decode": {"accepted": self.stats.accepted, "rejected": dict(self.stats.rejected)},
             "robot_counters": dict(self.robot.counters),
-            "controller": self._controller.name,
+            "controller": "OWN" if self.own is not None else self._controller.name,
+            "follow_lost": c.follow_lost,
             "events": [f"{t:.3f} {k}: {d}" for t, k, d in self.robot.events[-10:]],
             "gc": self.gc.summary(),
             "steal": self.steal.summary(),
@@ -316,6 +368,8 @@ class DriverNode:
         dq0 = None if scen.initial.dq is None else np.array(scen.initial.dq, dtype=float)
         robot = self.robot
         robot.reset(q0, dq0)
+        if self.own is not None:
+            self.own.velocity.reset(q0, dq0)
         robot.connect()
         self.counters.connects += 1
         keys = self.setup.keys
@@ -329,6 +383,10 @@ class DriverNode:
         presence = Presence(session, keys.process("driver"), self.status, robot_id=self.setup.id,
                             heartbeat_period=timing.heartbeat_period)
         watch = PeerWatch(session, keys.process("controller"), timeout=timing.heartbeat_timeout)
+        if self.own is not None and self.mode == "lockstep":
+            self._leaders = [_Leader(r, self.cell.robot_id(r), Inbox(session, self.cell.keys(r).state,
+                                                                      capacity=8))
+                             for r in self.cell.robots if r.motion == "bus"]
         rec = None if self.record_path is None or self.max_cycles is None else Recording(self.max_cycles)
         truth_enc = TruthEncoder(self.setup.id, robot.n)
         log.info("driver %s up: %s mode, dt %.4g s, listening on %s", self.setup.entry.name, self.mode,
@@ -336,8 +394,10 @@ class DriverNode:
         self.gc.freeze()
         code = 0
         try:
-            if self.mode == "lockstep":
+            if self.mode == "lockstep" and self.own is None:
                 self._wait_for_controller(stop, presence, watch, state_pub)
+            elif self._leaders:
+                self._wait_for_leaders(stop, presence)
             code = self._loop(stop, state_pub, truth_pub, inbox, presence, watch, rec, truth_enc)
         except SimulationDiverged as exc:
             self.counters.errors.append(f"simulation diverged: {exc}")
@@ -362,6 +422,8 @@ class DriverNode:
             if self.cycle_log is not None and self.cycle_path is not None:
                 self.cycle_log.save(self.cycle_path)
             presence.tick()
+            for leader in self._leaders:
+                leader.inbox.close()
             watch.close()
             presence.close()
             inbox.close()
@@ -435,7 +497,11 @@ class DriverNode:
             payload = self._state_enc.encode(msg)  # reused buffer: valid until the next cycle
             t_pub = time.perf_counter()
             state_pub.put(payload)
-            if lockstep:
+            if self.own is not None:
+                got = self._own_command(self.own, msg)
+                if lockstep:
+                    self._follow(stop, msg, presence)
+            elif lockstep:
                 if pending is not None:
                     after(pending)
                     pending = None
@@ -460,7 +526,7 @@ class DriverNode:
             self._recording = self._first_active_t is not None
             if self._recording:
                 c.commanding_cycles += 1
-            if lockstep:
+            if lockstep and self.own is None:
                 pending = msg
                 if self._controller != PeerState.ALIVE and not got:
                     sleep_until(t_pub + dt)  # no controller: real time, not a busy loop
@@ -472,6 +538,10 @@ class DriverNode:
                 presence.tick(now)
                 self._controller = watch.update(now)
                 self.steal.update(now)
+                if self.own is not None:
+                    self._ignore_commands(inbox)
+            if lockstep:  # own motion: the leaders set the pace
+                continue
             tick += dt
             now = time.perf_counter()
             if now > tick + dt:
@@ -485,6 +555,72 @@ class DriverNode:
         if pending is not None:
             after(pending)
         return 0
+
+    def _own_command(self, ctrl: Controller, msg: MonitoringMessage) -> bool:
+        """Own motion: the controller's command for ``msg``, applied at once (latency 0)."""
+        if not self.setup.scenario.controller.use_external_torque:
+            msg = replace(msg, external_torque=np.zeros(self.robot.n))
+        cmd = ctrl.step(msg)
+        self._latency_us = 0.0
+        if self.robot.command(cmd, latency=0.0):
+            self.counters.replies += 1
+            np.copyto(self._cmd_tau, cmd.torque)
+        return True
+
+    def _ignore_commands(self, inbox: Inbox) -> None:
+        """Own motion: count and drop what arrived on the command key."""
+        while (s := inbox.poll()) is not None:
+            self.counters.foreign_commands += 1
+            if self.counters.foreign_commands <= 10:
+                log.warning("command ignored: robot %s runs on its own motion (attachment %s, %d bytes)",
+                            self.setup.entry.name, s.attachment, len(s.payload.to_bytes()))
+
+    def _wait_for_leaders(self, stop: StopFlag, presence: Presence) -> None:
+        """Lockstep, own motion: wait until every bus-commanded robot published a state."""
+        log.info("lockstep: waiting for the states of %s", [ld.entry.name for ld in self._leaders])
+        for leader in self._leaders:
+            while not stop and not leader.seen:
+                presence.tick(time.perf_counter())
+                s = leader.inbox.recv(time.perf_counter() + _HOUSEKEEPING)
+                if s is not None:
+                    self._leader_state(leader, s)
+
+    def _leader_state(self, leader: _Leader, sample: Any) -> None:
+        try:
+            m = decode_monitoring(sample.payload.to_bytes(), robot_id=leader.robot_id)
+        except DecodeError as err:
+            self.stats.reject(err)
+            return
+        leader.time, leader.arrived, leader.seen = m.time, time.perf_counter(), True
+
+    def _follow(self, stop: StopFlag, msg: MonitoringMessage, presence: Presence) -> None:
+        """Lockstep, own motion: wait until every leader published its state after ``msg.time``.
+
+        A leader whose states stopped for ``lockstep_timeout`` is waited for one period only
+        (real time) until it publishes again.
+        """
+        start = time.perf_counter()
+        timeout = self.cell.timing.lockstep_timeout
+        if not self._leaders:
+            sleep_until(start + self.dt)
+            return
+        for leader in self._leaders:
+            while not stop and leader.time < msg.time + 0.5 * self.dt:
+                now = time.perf_counter()
+                deadline = max(start + self.dt, leader.arrived + timeout)
+                if now >= deadline:
+                    if not leader.lost:
+                        leader.lost = True
+                        self.counters.follow_lost += 1
+                        log.warning("lockstep: no state of %s for %.1f s: running on at real time",
+                                    leader.entry.name, timeout)
+                    break
+                s = leader.inbox.recv(min(deadline, now + _HOUSEKEEPING))
+                if s is None:
+                    presence.tick(time.perf_counter())
+                    continue
+                self._leader_state(leader, s)
+                leader.lost = False
 
     def _take(self, msg: MonitoringMessage, sample: Any, t_pub: float, *, lockstep: bool) -> bool:
         """Hand one received command to the robot; True if it answers ``msg``.

@@ -149,7 +149,7 @@ class Launcher:
             self.children.append(Child(f"{r.name}.driver", "driver", drv))
         if cell.geometry is not None:
             self.children.append(Child("geometry", "geometry", [*base, "geometry", str(cell_path), *common]))
-        for r in cell.robots:
+        for r in (r for r in cell.robots if r.motion == "bus"):
             self.children.append(Child(f"{r.name}.controller", "controller",
                                        [*base, "controller", str(cell_path), "--robot", r.name, *common]))
         if cell.monitor.enabled if monitor is None else monitor:
@@ -336,7 +336,9 @@ def expected_processes(cell: CellConfig, *, monitor: bool | None = None) -> list
     keys = []
     for r in cell.robots:
         rk = cell.keys(r)
-        keys += [rk.process("driver").status, rk.process("controller").status]
+        keys.append(rk.process("driver").status)
+        if r.motion == "bus":
+            keys.append(rk.process("controller").status)
     if cell.geometry is not None:
         keys.append(cell_process(cell.name, "geometry").status)
     if cell.monitor.enabled if monitor is None else monitor:

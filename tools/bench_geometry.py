@@ -66,7 +66,8 @@ def _port() -> int:
 
 def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | None = None,
              crossed: bool = False, lowlatency: bool = False, geometry_cpu: int | None = None,
-             robots_cpu: int | None = None) -> None:
+             robots_cpu: int | None = None, own: bool = False, r2_cpu: int | None = None,
+             pins: list[str] | None = None, timing: list[str] | None = None) -> None:
     """Run the two-iiwa cell's processes and summarise its geometry process's compute times.
 
     Args:
@@ -80,12 +81,24 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
         lowlatency: Zenoh's low-latency transport for every process.
         geometry_cpu: Pin the geometry process to this CPU.
         robots_cpu: Pin every driver and controller to this CPU.
+        own: Robot 2 on its own motion (its driver runs its controller: four processes).
+        r2_cpu: Pin robot 2's processes to this CPU (over ``robots_cpu``).
+        pins: ``PROCESS=CPU[:PRIO]`` (``r1.driver``, ``r2.controller``, ``geometry``, ...): that
+            process on that CPU, under SCHED_FIFO at ``PRIO`` (0: normal scheduling), over all
+            of the above.
+        timing: ``KEY=SECONDS`` entries of the cell's ``timing`` (``spin``, ``spin_lead``, ...).
     """
     src = ROOT / "configs/cells/two_iiwa.yaml"
     with tempfile.TemporaryDirectory(prefix="bench_geometry_") as tmp:
         folder = Path(tmp)
         cell = yaml.safe_load(src.read_text(encoding="utf-8"))
         cell["timing"]["mode"] = mode
+        for item in timing or []:
+            key, _, value = item.partition("=")
+            try:
+                cell["timing"][key] = float(value)
+            except ValueError:
+                raise SystemExit(f"--timing {item!r}: expected KEY=SECONDS") from None
         cell["security"] = {"mode": "off"}
         if lowlatency:
             cell["bus"]["lowlatency"] = True
@@ -99,11 +112,28 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
                 r["controller"]["cpu"] = [cpus[(i + 1) % 2]]
             if robots_cpu is not None:
                 r["driver"]["cpu"] = r["controller"]["cpu"] = [robots_cpu]
+            if r["name"] == "r2":
+                if own:
+                    r["motion"] = "own"
+                if r2_cpu is not None:
+                    r["driver"]["cpu"] = r["controller"]["cpu"] = [r2_cpu]
         cell["geometry"]["scene"] = str(src.parent / cell["geometry"]["scene"])
         cell["geometry"]["process"] = {"listen": [f"tcp/127.0.0.1:{_port()}"], "rt_priority": geometry_rt}
         if geometry_cpu is not None:
             cell["geometry"]["process"]["cpu"] = [geometry_cpu]
         cell["monitor"]["process"] = {"listen": [f"tcp/127.0.0.1:{_port()}"]}
+        procs_by_name = {f"{r['name']}.{role}": r[role] for r in cell["robots"]
+                         for role in ("driver", "controller")}
+        procs_by_name["geometry"] = cell["geometry"]["process"]
+        for pin in pins or []:
+            name, _, where = pin.partition("=")
+            cpu, _, prio = where.partition(":")
+            if name not in procs_by_name or not cpu.isdigit() or (prio and not prio.isdigit()):
+                raise SystemExit(f"--pin {pin!r}: expected PROCESS=CPU[:PRIO] with PROCESS one of "
+                                 f"{sorted(procs_by_name)}")
+            procs_by_name[name]["cpu"] = [int(cpu)]
+            if prio:
+                procs_by_name[name]["rt_priority"] = int(prio) or None
         path = folder / "cell.yaml"
         path.write_text(yaml.safe_dump(cell, sort_keys=False), encoding="utf-8")
         procs: list[subprocess.Popen[bytes]] = []
@@ -125,8 +155,9 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
             start("r2.driver", "driver", str(path), "--robot", "r2", "--cycles", str(cycles + 2000))
             geo = start("geometry", "geometry", str(path), "--compute-log", str(folder / "geo_us.npy"),
                         "--summary", str(folder / "geometry.json"))
-            for r in ("r1", "r2"):
-                start(f"{r}.controller", "controller", str(path), "--robot", r)
+            for r in ("r1",) if own else ("r1", "r2"):
+                start(f"{r}.controller", "controller", str(path), "--robot", r,
+                      "--summary", str(folder / f"{r}.controller.json"))
             d1.wait(timeout=60 + 0.02 * cycles)
         finally:
             for p in reversed(procs):
@@ -145,6 +176,10 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
               f"{', crossed placement' if crossed else ''}"
               f"{'' if geometry_cpu is None else f', geometry on CPU {geometry_cpu}'}"
               f"{'' if robots_cpu is None else f', drivers and controllers on CPU {robots_cpu}'}"
+              f"{', robot 2 on its own motion' if own else ''}"
+              f"{'' if r2_cpu is None else f', robot 2 on CPU {r2_cpu}'}"
+              f"{'' if not pins else f', pinned {pins}'}"
+              f"{'' if not timing else f', timing {timing}'}"
               f"{', low-latency transport' if lowlatency else ''}): "
               f"geometry cycle {_summary(us)}; "
               f"geometry cycles {status['cycles']}, robot 1: {drv.get('commanding_cycles')} commanding "
@@ -152,6 +187,15 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
               f"{drv.get('robot_counters', {}).get('late')} late, "
               f"{drv.get('robot_counters', {}).get('session_ended')} session drops; "
               f"geometry process exit code {geo.returncode}")
+        c1_path = folder / "r1.controller.json"
+        c1 = json.loads(c1_path.read_text()) if c1_path.exists() else {}
+        cu, ru = c1.get("compute_us") or {}, c1.get("reply_us") or {}
+        lat = drv.get("latency_us") or {}
+        print(f"  robot 1: controller step p50/p99 {cu.get('p50', math.nan):.0f}/"
+              f"{cu.get('p99', math.nan):.0f} us, "
+              f"state to reply p50/p99 {ru.get('p50', math.nan):.0f}/{ru.get('p99', math.nan):.0f} us, "
+              f"late {c1.get('late')}; driver's reply latency p50/p99 {lat.get('p50', math.nan):.0f}/"
+              f"{lat.get('p99', math.nan):.0f} us")
         stages = {k: (round(v["p50"]), round(v["p99"])) for k, v in status["stages_us"].items()}
         print(f"  stages (p50, p99) [us]: {stages}")
 
@@ -177,10 +221,18 @@ def main() -> None:
     ap.add_argument("--geometry-cpu", type=int, default=None, help="pin the geometry process to this CPU")
     ap.add_argument("--robots-cpu", type=int, default=None,
                     help="pin every driver and controller to this CPU")
+    ap.add_argument("--cell-own", action="store_true",
+                    help="robot 2 on its own motion (its driver runs its controller: four processes)")
+    ap.add_argument("--r2-cpu", type=int, default=None, help="pin robot 2's processes to this CPU")
+    ap.add_argument("--pin", action="append", default=[], metavar="PROCESS=CPU[:PRIO]",
+                    help="one process on one CPU, SCHED_FIFO at PRIO (0: normal); repeatable, over the above")
+    ap.add_argument("--timing", action="append", default=[], metavar="KEY=SECONDS",
+                    help="a timing entry of the cell (spin, spin_lead, ...); repeatable")
     args = ap.parse_args()
     if args.cell is not None:
         run_cell(args.cell, args.cell_cycles, args.geometry_rt, args.cell_rt, crossed=args.cell_crossed,
-                 lowlatency=args.cell_lowlatency, geometry_cpu=args.geometry_cpu, robots_cpu=args.robots_cpu)
+                 lowlatency=args.cell_lowlatency, geometry_cpu=args.geometry_cpu, robots_cpu=args.robots_cpu,
+                 own=args.cell_own, r2_cpu=args.r2_cpu, pins=args.pin, timing=args.timing)
         return
     if args.cell_log is not None:
         us = np.load(args.cell_log)

@@ -4,6 +4,10 @@
 # controllers wait for the geometry cycle of their state's counter).
 #   phri up configs/cells/two_iiwa.yaml
 #   phri up configs/cells/two_iiwa.yaml --mode realtime
+# With `motion: own` under r2, robot 2's driver runs its controller itself (a second robot as
+# obstacle on its own motion): four processes instead of five, the same trajectories in lockstep
+# (tests/cell/test_own_motion.py), and the arrangement in which the geometry process holds its
+# cycle time in realtime on two vCPUs (docs/performance.md).
 name: two
 timing:
   mode: lockstep

@@ -124,7 +124,12 @@ class RobotEntry(StrictModel):
         scenario: Scenario YAML (robot, sim, controller, initial state, seed), relative to the
             cell file.
         driver: The driver process.
-        controller: The controller process.
+        controller: The controller process (unused with ``motion: own``).
+        motion: ``bus``: its controller process commands it over the bus. ``own``: a second
+            robot as obstacle on its own motion: the driver runs the scenario's controller in
+            its own loop, no controller process is started for it, and commands on the bus are
+            counted and ignored; in lockstep it steps with the cell's bus-commanded robots
+            (`drivers.mujoco_fri_node`).
         diag_every: The controller publishes diagnostics every N-th cycle.
         truth_every: The driver publishes ground truth every N-th cycle (0: never).
         auto_command: The driver starts the TORQUE overlay when the session is
@@ -135,7 +140,8 @@ class RobotEntry(StrictModel):
     id: int | None = Field(default=None, ge=1, le=0xFFFFFFFF)
     scenario: Path
     driver: ProcessConfig
-    controller: ProcessConfig
+    controller: ProcessConfig = Field(default_factory=ProcessConfig)
+    motion: Literal["bus", "own"] = "bus"
     diag_every: int = Field(default=10, ge=1)
     truth_every: int = Field(default=10, ge=0)
     auto_command: bool = True
@@ -314,7 +320,7 @@ class CellConfig(StrictModel):
                     raise ValueError(f"{who}.listen: endpoint {ep} already used by {seen[ep]}")
                 seen[ep] = who
         for r in self.robots:
-            if not r.driver.listen and r.controller.connect is None:
+            if r.motion == "bus" and not r.driver.listen and r.controller.connect is None:
                 raise ValueError(f"robots.{r.name}.driver.listen: needed (the controller connects to it)")
         for who, proc in self.processes():
             check_transport(proc.listen, tls=self.security.tls, where=f"{who}.listen")
@@ -322,10 +328,12 @@ class CellConfig(StrictModel):
         return self
 
     def processes(self) -> list[tuple[str, ProcessConfig]]:
-        """``(dotted name, process)`` of every process."""
+        """``(dotted name, process)`` of every process (no controller for a robot on its own motion)."""
         out: list[tuple[str, ProcessConfig]] = []
         for r in self.robots:
-            out += [(f"robots.{r.name}.driver", r.driver), (f"robots.{r.name}.controller", r.controller)]
+            out.append((f"robots.{r.name}.driver", r.driver))
+            if r.motion == "bus":
+                out.append((f"robots.{r.name}.controller", r.controller))
         if self.geometry is not None:
             out.append(("geometry.process", self.geometry.process))
         out.append(("monitor.process", self.monitor.process))
@@ -421,8 +429,14 @@ class CellConfig(StrictModel):
         return identities([r.name for r in self.robots])
 
     def driver_bus(self, robot: RobotEntry) -> BusConfig:
-        """Bus settings of ``robot``'s driver (connects to nothing by default)."""
-        return self._bus(robot.driver, [], f"{robot.name}.driver")
+        """Bus settings of ``robot``'s driver.
+
+        It connects to nothing by default; a robot on its own motion connects to the drivers of
+        the bus-commanded robots, whose states pace it in lockstep.
+        """
+        derived = [] if robot.motion == "bus" else [
+            ep for r in self.robots if r.motion == "bus" and r is not robot for ep in r.driver.listen]
+        return self._bus(robot.driver, derived, f"{robot.name}.driver")
 
     def controller_bus(self, robot: RobotEntry) -> BusConfig:
         """Bus settings of ``robot``'s controller (connects to its driver, and the geometry process)."""

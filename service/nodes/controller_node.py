@@ -74,6 +74,7 @@ from service.constraints.bus_source import BusCriticalPointSource
 from service.constraints.obstacle import ObstacleConstraint
 from service.control.build import build_controller
 from service.control.controller import Controller
+from service.errors import ConfigError
 from service.model.snapshot import FloatArray
 from service.nodes.cycle_log import CONTROLLER_FIELDS, CycleLog
 from service.nodes.diag import DiagEncoder, DiagFlags
@@ -104,11 +105,17 @@ class ControllerNode:
         cycle_log: Write one row per received batch (`service.nodes.cycle_log.CONTROLLER_FIELDS`)
             here (``.npy``) on exit.
         cycle_capacity: Rows the cycle log keeps.
+
+    Raises:
+        ConfigError: The robot runs on its own motion (it has no controller process).
     """
 
     def __init__(self, cell: CellConfig, setup: RobotSetup, *, mode: Mode | None = None,
                  summary: Path | None = None, compute_log: Path | None = None,
                  cycle_log: Path | None = None, cycle_capacity: int = 1_200_000) -> None:
+        if setup.entry.motion == "own":
+            raise ConfigError(f"robot {setup.entry.name!r} runs on its own motion (motion: own): its driver "
+                              "runs its controller, there is no controller process for it")
         self.cell = cell
         self.cycle_path = cycle_log
         self.cycle_log = None if cycle_log is None else CycleLog(CONTROLLER_FIELDS, cycle_capacity)
