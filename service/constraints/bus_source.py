@@ -81,6 +81,10 @@ class BusCriticalPointSource(CriticalPointSource):
         """Controller time of the robot state of the newest message [s] (-inf before any)."""
         return self.t_state - self.origin
 
+    def row_table(self) -> tuple[FloatArray, tuple[str, ...], float] | None:
+        """The newest rows as they were fed (None before the first message)."""
+        return (self._rows, self._row_frames, self.origin) if self.received else None
+
     def critical_points(self, snap: ModelSnapshot) -> list[CriticalPoint | None]:
         """The newest rows as critical points, timestamps in controller time."""
         out: list[CriticalPoint | None] = []

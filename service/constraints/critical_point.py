@@ -51,3 +51,16 @@ class CriticalPointSource(ABC):
     @abstractmethod
     def critical_points(self, snap: ModelSnapshot) -> Sequence[CriticalPoint | None]:
         """The newest critical point of every pair (``len(pairs)`` entries) for this cycle."""
+
+    def row_table(self) -> tuple[FloatArray, tuple[str, ...], float] | None:
+        """The newest critical points as one table, for a batched evaluation of all rows.
+
+        Returns:
+            ``(rows, row_frames, origin)``: ``rows`` of shape (m, 12) laid out as
+            `service.constraints.bus_source.ROW_FIELDS` (valid flag, distance [m], timestamp [s],
+            robot point, obstacle point, obstacle point velocity, world frame), read only and
+            valid until the next cycle; the robot frame of every row; ``origin`` [s], to subtract
+            from the timestamps for controller time. None: this source has no table (or no data
+            yet); use `critical_points`.
+        """
+        return None

@@ -52,6 +52,11 @@ tasks resume. `conservative` / `stopping` tell the node (events) and the tests.
 
 **Touching points** (``‖x_c,o - x_c,r‖ < 1e-9``): the row keeps its last direction, else uses the
 direction from the frame origin to ``x_c,o``.
+
+**Batched rows.** A source with a row table (`CriticalPointSource.row_table`, the bus source) has
+all its rows evaluated at once while the data is fresh: a few array operations over the m rows
+instead of a Python loop per row (the same formulas; touching points and old data take the
+per-row path).
 """
 
 from __future__ import annotations
@@ -72,12 +77,22 @@ from service.constraints.frame_rows import norm3, point_row, point_velocity
 from service.constraints.shaped import ShapedConstraint
 from service.constraints.shaping import DEFAULT_RECOVERY_RATE, ShapingLimits, make_limits
 from service.errors import ConfigError, SafetyStop
-from service.model.snapshot import FrameState, ModelSnapshot
+from service.model.snapshot import FloatArray, FrameState, ModelSnapshot
 
 if TYPE_CHECKING:
     from service.model.robot_model import RobotModel
 
 _TOUCH = 1e-9
+_EPS = np.zeros((3, 3, 3))
+"""Levi-Civita symbol: ``(a × b)_i = ε_ijk a_j b_k`` of rows of 3-vectors in one einsum (a third
+of ``np.cross``'s time on 30 rows)."""
+_EPS[0, 1, 2] = _EPS[1, 2, 0] = _EPS[2, 0, 1] = 1.0
+_EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
+
+
+def _cross_rows(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise cross products of two (m, 3) arrays."""
+    return np.einsum("ijk,mj,mk->mi", _EPS, a, b)
 
 
 class ObstacleConfig(StrictModel):
@@ -243,6 +258,18 @@ class ObstacleConstraint(ShapedConstraint):
         self._vp = np.zeros(3)
         self._tmp = np.zeros((2, 3))
         self._tmp_row = np.zeros(nv)
+        self.batched = True
+        """Evaluate a source's row table at once (False: the per-row path; the same rows)."""
+        k = len(self._frames)
+        self._FJ = np.zeros((k, 6, nv))
+        self._Fp = np.zeros((k, 3))
+        self._Fv = np.zeros((k, 6))
+        self._Fa = np.zeros((k, 6))
+        self._Jrows = np.zeros((m, 6, nv))
+        self._W6 = np.zeros((m, 6))
+        self._Jc = np.zeros((m, nv))
+        self._row_frames: tuple[str, ...] | None = None
+        self._fi = np.zeros(m, dtype=np.intp)
 
     @property
     def pairs(self) -> tuple[str, ...]:
@@ -254,67 +281,146 @@ class ObstacleConstraint(ShapedConstraint):
         """Frames the source's critical points refer to."""
         return self.source.frames
 
-    def _newest(self, snap: ModelSnapshot, points: Sequence[CriticalPoint | None]) -> float:
+    def _newest(self, snap: ModelSnapshot, points: Sequence[CriticalPoint | None],
+                table: tuple[FloatArray, tuple[str, ...], float] | None = None) -> float:
         """Time of the source's newest data [s, controller time] (see the module docstring)."""
         src = self.source
         if isinstance(src, BusCriticalPointSource):
             return src.data_time() if src.has_data else 0.0
-        newest = max((cp.timestamp for cp in points if cp is not None), default=-math.inf)
+        if table is not None:
+            rows, _, origin = table
+            valid = rows[:, 0] != 0.0
+            newest = float(rows[valid, 2].max()) - origin if valid.any() else -math.inf
+        else:
+            newest = max((cp.timestamp for cp in points if cp is not None), default=-math.inf)
         return snap.t if newest == -math.inf else newest  # nothing in range: no age to judge
 
-    def _update(self, snap: ModelSnapshot) -> None:
-        points = self.source.critical_points(snap)
+    def _row(self, i: int, cp: CriticalPoint | None, snap: ModelSnapshot, hold: bool) -> None:
+        """Row ``i`` from its critical point (the per-row path)."""
+        if cp is None:
+            self._row_missing(i)
+            return
+        if not (
+            math.isfinite(cp.distance) and np.isfinite(cp.robot_point).all()
+            and np.isfinite(cp.obstacle_point).all() and np.isfinite(cp.obstacle_velocity).all()
+        ):
+            raise SafetyStop(f"constraint {self.name!r}: pair {self.pairs[i]!r}: non-finite critical point")
+        f = snap.frame(cp.frame)
+        u = self.direction[i]
+        if hold and self._has_dir[i]:
+            self._hold_row(i, cp, f, snap)
+            return
+        np.subtract(cp.obstacle_point, cp.robot_point, out=self._diff)
+        gap = norm3(self._diff)
+        if gap > _TOUCH:
+            np.multiply(self._diff, (1.0 if cp.distance >= 0.0 else -1.0) / gap, out=u)
+        elif not self._has_dir[i]:
+            np.subtract(cp.obstacle_point, f.p, out=self._diff)
+            gap = norm3(self._diff)
+            if gap <= _TOUCH:
+                self._row_missing(i)
+                return
+            np.divide(self._diff, gap, out=u)
+        self._has_dir[i] = True
+        np.subtract(cp.robot_point, f.p, out=self._r)
+        self._dJdq[i] = point_row(f, self._r, u, self._J[i], self._tmp, self._tmp_row)
+        v_rob = float(self._J[i] @ snap.dq)
+        v_obs = float(u @ cp.obstacle_velocity)
+        self._dc[i] = v_rob - v_obs
+        dist = cp.distance
+        age = snap.t - cp.timestamp
+        if age > 0.0:
+            point_velocity(f, self._r, self._vp)
+            dist -= (norm3(cp.obstacle_velocity) + norm3(self._vp)) * age
+            self.stale[i] = True
+        self._c[i] = -dist
+        if self.conservative:  # old data before any fresh cycle: hold at the limit
+            self._c[i] = max(self._c[i], float(self.c_max[i]))
+
+    def _rows_batched(self, snap: ModelSnapshot, rows: FloatArray, row_frames: tuple[str, ...],
+                      origin: float) -> None:
+        """Every pair row from the source's table at once (fresh data; `_row`'s formulas).
+
+        Touching points go through `_row`; rows without a point are missing.
+        """
         m = self.pair_rows
-        if len(points) != m:
-            raise SafetyStop(f"constraint {self.name!r}: expected {m} critical points, got {len(points)}")
-        self.data_age = age_data = snap.t - self._newest(snap, points)
+        if row_frames is not self._row_frames:
+            index = {f: k for k, f in enumerate(self._frames)}
+            self._fi[:] = [index[f] for f in row_frames]
+            self._row_frames = row_frames
+        fs = [snap.frame(name) for name in self._frames]
+        np.stack([f.J for f in fs], out=self._FJ)
+        np.stack([f.p for f in fs], out=self._Fp)
+        np.stack([f.v for f in fs], out=self._Fv)
+        np.stack([f.dJdq for f in fs], out=self._Fa)
+        valid = rows[:, 0] != 0.0
+        if not np.isfinite(rows[valid, 1:]).all():
+            bad = int(np.flatnonzero(valid & ~np.isfinite(rows[:, 1:]).all(axis=1))[0])
+            raise SafetyStop(f"constraint {self.name!r}: pair {self.pairs[bad]!r}: non-finite critical point")
+        fi = self._fi
+        dist, p_rob, p_obs, v_obs = rows[:, 1], rows[:, 3:6], rows[:, 6:9], rows[:, 9:12]
+        diff = p_obs - p_rob
+        gap = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        ok = valid & (gap > _TOUCH)
+        scale = np.where(dist >= 0.0, 1.0, -1.0) / np.where(ok, gap, 1.0)
+        u = diff * scale[:, None]
+        r = p_rob - self._Fp[fi]
+        np.take(self._FJ, fi, axis=0, out=self._Jrows)
+        tw, acc = self._Fv[fi], self._Fa[fi]
+        w = tw[:, 3:]
+        w6 = self._W6
+        w6[:, :3] = u
+        w6[:, 3:] = _cross_rows(r, u)
+        np.einsum("mk,mkn->mn", w6, self._Jrows, out=self._Jc)
+        wxr = _cross_rows(w, r)
+        # n·a_o + α·(r × n) + (ω × r)·(n × ω): `point_row`'s drift
+        drift = np.einsum("mk,mk->m", w6, acc) + np.einsum("ij,ij->i", wxr, _cross_rows(u, w))
+        dc = self._Jc @ snap.dq - np.einsum("ij,ij->i", u, v_obs)
+        age = snap.t - (rows[:, 2] - origin)
+        stale = ok & (age > 0.0)
+        if stale.any():
+            vp = tw[:, :3] + wxr  # the robot point's velocity
+            closing = np.sqrt(np.einsum("ij,ij->i", v_obs, v_obs)) + np.sqrt(np.einsum("ij,ij->i", vp, vp))
+            dist = np.where(stale, dist - closing * age, dist)
+        ok2 = ok[:, None]
+        np.copyto(self._J[:m], self._Jc, where=ok2)
+        np.copyto(self._dJdq[:m], drift, where=ok)
+        np.copyto(self._dc[:m], dc, where=ok)
+        np.copyto(self._c[:m], -dist, where=ok)
+        np.copyto(self.direction, u, where=ok2)
+        self._has_dir |= ok
+        self.stale[:] = stale
+        if not ok.all():
+            for i in np.flatnonzero(~ok):
+                cp = None if not valid[i] else CriticalPoint(
+                    row_frames[i], rows[i, 3:6], rows[i, 6:9], rows[i, 9:12], float(rows[i, 1]),
+                    float(rows[i, 2]) - origin)
+                self._row(int(i), cp, snap, False)
+
+    def _update(self, snap: ModelSnapshot) -> None:
+        m = self.pair_rows
+        table = self.source.row_table() if self.batched else None
+        points: Sequence[CriticalPoint | None] = ()
+        if table is None:
+            points = self.source.critical_points(snap)
+            if len(points) != m:
+                raise SafetyStop(f"constraint {self.name!r}: expected {m} critical points, got {len(points)}")
+        elif table[0].shape[0] != m:
+            raise SafetyStop(f"constraint {self.name!r}: expected {m} critical points, "
+                             f"got {table[0].shape[0]}")
+        self.data_age = age_data = snap.t - self._newest(snap, points, table)
         hold = age_data > self.max_age and self._posed
         self.conservative = age_data > self.max_age
         self.stopping = self.stop_rows > 0 and age_data > self.max_age + self.brake_after
         self.missing[:] = False
         self.stale[:] = False
-        for i, cp in enumerate(points):
-            if cp is None:
-                self._row_missing(i)
-                continue
-            if not (
-                math.isfinite(cp.distance) and np.isfinite(cp.robot_point).all()
-                and np.isfinite(cp.obstacle_point).all() and np.isfinite(cp.obstacle_velocity).all()
-            ):
-                raise SafetyStop(
-                    f"constraint {self.name!r}: pair {self.pairs[i]!r}: non-finite critical point"
-                )
-            f = snap.frame(cp.frame)
-            u = self.direction[i]
-            if hold and self._has_dir[i]:
-                self._hold_row(i, cp, f, snap)
-                continue
-            np.subtract(cp.obstacle_point, cp.robot_point, out=self._diff)
-            gap = norm3(self._diff)
-            if gap > _TOUCH:
-                np.multiply(self._diff, (1.0 if cp.distance >= 0.0 else -1.0) / gap, out=u)
-            elif not self._has_dir[i]:
-                np.subtract(cp.obstacle_point, f.p, out=self._diff)
-                gap = norm3(self._diff)
-                if gap <= _TOUCH:
-                    self._row_missing(i)
-                    continue
-                np.divide(self._diff, gap, out=u)
-            self._has_dir[i] = True
-            np.subtract(cp.robot_point, f.p, out=self._r)
-            self._dJdq[i] = point_row(f, self._r, u, self._J[i], self._tmp, self._tmp_row)
-            v_rob = float(self._J[i] @ snap.dq)
-            v_obs = float(u @ cp.obstacle_velocity)
-            self._dc[i] = v_rob - v_obs
-            dist = cp.distance
-            age = snap.t - cp.timestamp
-            if age > 0.0:
-                point_velocity(f, self._r, self._vp)
-                dist -= (norm3(cp.obstacle_velocity) + norm3(self._vp)) * age
-                self.stale[i] = True
-            self._c[i] = -dist
-            if self.conservative:  # old data before any fresh cycle: hold at the limit
-                self._c[i] = max(self._c[i], float(self.c_max[i]))
+        if table is not None and not self.conservative:
+            self._rows_batched(snap, *table)
+        else:
+            if table is not None:
+                points = self.source.critical_points(snap)
+            for i, cp in enumerate(points):
+                self._row(i, cp, snap, hold)
         if not self.conservative:
             self._keep_poses(snap)
         if self.stop_rows:

@@ -216,3 +216,87 @@ def test_non_finite_critical_point_stops(model: RobotModel) -> None:
     con = ObstacleConstraint(7, _Fixed([bad]), make_limits(1, c_max=-0.05, a_min=-1.0))
     with pytest.raises(SafetyStop, match="non-finite"):
         con.compute(snap, DT)
+
+
+def _bus_rows(model: RobotModel, rng: np.random.Generator, frames: list[str], t_data: float) -> np.ndarray:
+    """A critical-point table (bus layout) at the model's current snapshot: robot points near the
+    row frames, obstacle points 2-30 cm away; one row missing, one touching (robot point = obstacle
+    point), one penetrating (negative distance), one older than the others."""
+    snap = model.snapshot
+    m = len(frames)
+    rows = np.zeros((m, 12))
+    for i, f in enumerate(frames):
+        p_r = snap.frame(f).p + rng.normal(0.0, 0.05, 3)
+        d = rng.uniform(0.02, 0.3)
+        p_o = p_r + d * rng.normal(size=3) / np.linalg.norm(rng.normal(size=3) + 1e-9)
+        rows[i] = [1.0, np.linalg.norm(p_o - p_r), t_data, *p_r, *p_o, *rng.normal(0.0, 0.3, 3)]
+    rows[1, 0] = 0.0  # missing
+    rows[2, 6:9] = rows[2, 3:6]  # touching
+    rows[2, 1] = 0.0
+    rows[3, 1] = -rows[3, 1]  # penetrating
+    rows[4, 2] = t_data - 0.004  # older than the others
+    return rows
+
+
+def test_batched_bus_rows_equal_the_per_row_path_and_finite_differences(model: RobotModel) -> None:
+    from service.constraints.bus_source import BusCriticalPointSource
+
+    rng = np.random.default_rng(7)
+    frames = ["iiwa_link_3", "iiwa_link_4", "iiwa_link_5", "iiwa_link_6", "iiwa_link_7", "tcp"] * 4
+    for f in frames:
+        model.track_frame(f)
+    pairs = [f"p{i}" for i in range(len(frames))]
+    limits = make_limits(len(frames), c_max=-0.04, v_max=0.4, a_min=-2.0, activation=0.5)
+    cons = []
+    for batched in (True, False):
+        src = BusCriticalPointSource(pairs, frames)
+        con = ObstacleConstraint(7, src, limits, max_age=0.005, brake_after=0.1)
+        con.batched = batched
+        cons.append((con, src))
+    for k in range(20):
+        q, dq = random_state(model, rng)
+        t = 0.5 + k * DT
+        model.update(q, dq, t)
+        rows = _bus_rows(model, rng, frames, t)
+        got = []
+        for con, src in cons:
+            src.feed(rows, seq=k, t_state=t)
+            rows_now = rows_at(con, model, q, dq, t)
+            got.append((rows_now, con.direction.copy(), con.stale.copy(), con.missing.copy()))
+        (a, ua, sa, ma), (b, ub, sb, mb) = got
+        for name, x, y in zip(a._fields, a, b, strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(ua, ub, rtol=1e-12, atol=1e-15)
+        assert (sa == sb).all() and (ma == mb).all()
+        assert ma[1] and sa[4] and not ma[0]
+    # the batched rows' J and J̇ q̇ against finite differences of the robot points along the
+    # direction (points fixed on their frames, the direction and the obstacle points held)
+    con, src = cons[0]
+    q, dq = random_state(model, rng)
+    snap = model.update(q, dq, 1.0)
+    rows = _bus_rows(model, rng, frames, 1.0)
+    src.feed(rows, seq=99, t_state=1.0)
+    r = rows_at(con, model, q, dq, 1.0)
+    local = [(f, snap.frame(f).R.T @ (rows[i, 3:6] - snap.frame(f).p)) for i, f in enumerate(frames)]
+    u = con.direction.copy()
+
+    def approach(qq: np.ndarray) -> np.ndarray:
+        s = model.update(qq, np.zeros(7), 1.0)
+        return np.array([u[i] @ (s.frame(f).R @ x + s.frame(f).p) for i, (f, x) in enumerate(local)])
+
+    h = 1e-6
+    J_fd = np.column_stack([(approach(q + h * e) - approach(q - h * e)) / (2 * h) for e in np.eye(7)])
+    ok = ~con.missing
+    ok[2] = False  # the touching row's point lies on the obstacle: checked by the per-row test above
+    np.testing.assert_allclose(r.J[:len(frames)][ok], J_fd[ok], atol=1e-7)
+
+    def point_speed(qq: np.ndarray) -> np.ndarray:  # u · ṗ of every point at (qq, q̇)
+        s = model.update(qq, dq, 1.0)
+        out = []
+        for i, (f, x) in enumerate(local):
+            fr = s.frame(f)
+            out.append(u[i] @ (fr.v[:3] + np.cross(fr.v[3:], fr.R @ x)))
+        return np.array(out)
+
+    drift_fd = (point_speed(q + h * dq) - point_speed(q - h * dq)) / (2 * h)
+    np.testing.assert_allclose(r.dJdq[:len(frames)][ok], drift_fd[ok], atol=1e-6)
