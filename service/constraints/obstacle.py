@@ -92,7 +92,8 @@ _EPS[0, 2, 1] = _EPS[2, 1, 0] = _EPS[1, 0, 2] = -1.0
 
 def _cross_rows(a: FloatArray, b: FloatArray) -> FloatArray:
     """Row-wise cross products of two (m, 3) arrays."""
-    return np.einsum("ijk,mj,mk->mi", _EPS, a, b)
+    out: FloatArray = np.einsum("ijk,mj,mk->mi", _EPS, a, b)
+    return out
 
 
 class ObstacleConfig(StrictModel):
