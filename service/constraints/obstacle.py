@@ -349,12 +349,15 @@ class ObstacleConstraint(ShapedConstraint):
             index = {f: k for k, f in enumerate(self._frames)}
             self._fi[:] = [index[f] for f in row_frames]
             self._row_frames = row_frames
+        valid = rows[:, 0] != 0.0
+        if not valid.any():  # nothing in range: every row missing, nothing to evaluate
+            self._rows_missing(~valid)
+            return
         fs = [snap.frame(name) for name in self._frames]
         np.stack([f.J for f in fs], out=self._FJ)
         np.stack([f.p for f in fs], out=self._Fp)
         np.stack([f.v for f in fs], out=self._Fv)
         np.stack([f.dJdq for f in fs], out=self._Fa)
-        valid = rows[:, 0] != 0.0
         if not np.isfinite(rows[valid, 1:]).all():
             bad = int(np.flatnonzero(valid & ~np.isfinite(rows[:, 1:]).all(axis=1))[0])
             raise SafetyStop(f"constraint {self.name!r}: pair {self.pairs[bad]!r}: non-finite critical point")
@@ -391,12 +394,12 @@ class ObstacleConstraint(ShapedConstraint):
         np.copyto(self.direction, u, where=ok2)
         self._has_dir |= ok
         self.stale[:] = stale
-        if not ok.all():
-            for i in np.flatnonzero(~ok):
-                cp = None if not valid[i] else CriticalPoint(
-                    row_frames[i], rows[i, 3:6], rows[i, 6:9], rows[i, 9:12], float(rows[i, 1]),
-                    float(rows[i, 2]) - origin)
-                self._row(int(i), cp, snap, False)
+        if not valid.all():
+            self._rows_missing(~valid)
+        for i in np.flatnonzero(valid & ~ok):  # touching points
+            cp = CriticalPoint(row_frames[i], rows[i, 3:6], rows[i, 6:9], rows[i, 9:12], float(rows[i, 1]),
+                               float(rows[i, 2]) - origin)
+            self._row(int(i), cp, snap, False)
 
     def _update(self, snap: ModelSnapshot) -> None:
         m = self.pair_rows
@@ -457,6 +460,16 @@ class ObstacleConstraint(ShapedConstraint):
         self._dc[i] = float(self._J[i] @ snap.dq)
         self._c[i] = max(-(cp.distance - moved), float(self.c_max[i]))
         self.stale[i] = True
+
+    def _rows_missing(self, gone: np.ndarray) -> None:
+        """`_row_missing` of every pair row flagged in ``gone`` (shape (m,), bool)."""
+        m = self.pair_rows
+        self.missing[:] = gone
+        self._inactive[:m] |= gone
+        self._J[:m][gone] = 0.0
+        np.copyto(self._dJdq[:m], 0.0, where=gone)
+        np.copyto(self._dc[:m], 0.0, where=gone)
+        np.copyto(self._c[:m], self.c_max[:m] - 1.0, where=gone)
 
     def _row_missing(self, i: int) -> None:
         self.missing[i] = True

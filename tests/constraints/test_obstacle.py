@@ -258,6 +258,8 @@ def test_batched_bus_rows_equal_the_per_row_path_and_finite_differences(model: R
         t = 0.5 + k * DT
         model.update(q, dq, t)
         rows = _bus_rows(model, rng, frames, t)
+        if k == 19:  # nothing in range
+            rows[:, 0] = 0.0
         got = []
         for con, src in cons:
             src.feed(rows, seq=k, t_state=t)
@@ -268,7 +270,7 @@ def test_batched_bus_rows_equal_the_per_row_path_and_finite_differences(model: R
             np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12, err_msg=name)
         np.testing.assert_allclose(ua, ub, rtol=1e-12, atol=1e-15)
         assert (sa == sb).all() and (ma == mb).all()
-        assert ma[1] and sa[4] and not ma[0]
+        assert ma.all() if k == 19 else (ma[1] and sa[4] and not ma[0])
     # the batched rows' J and J̇ q̇ against finite differences of the robot points along the
     # direction (points fixed on their frames, the direction and the obstacle points held)
     con, src = cons[0]
