@@ -287,6 +287,7 @@ class DriverNode:
         self._cmd_dec = CommandDecoder(self.robot.n, setup.id)
         self.own: Controller | None = self._own_controller() if setup.entry.motion == "own" else None
         self._leaders: list[_Leader] = []
+        self._zero_ext = np.zeros(self.robot.n)
 
     def _own_controller(self) -> Controller:
         """The controller of a robot on its own motion (run in this process).
@@ -559,7 +560,7 @@ class DriverNode:
     def _own_command(self, ctrl: Controller, msg: MonitoringMessage) -> bool:
         """Own motion: the controller's command for ``msg``, applied at once (latency 0)."""
         if not self.setup.scenario.controller.use_external_torque:
-            msg = replace(msg, external_torque=np.zeros(self.robot.n))
+            msg = replace(msg, external_torque=self._zero_ext)  # the robot's message stays as measured
         cmd = ctrl.step(msg)
         self._latency_us = 0.0
         if self.robot.command(cmd, latency=0.0):
@@ -590,6 +591,8 @@ class DriverNode:
             m = decode_monitoring(sample.payload.to_bytes(), robot_id=leader.robot_id)
         except DecodeError as err:
             self.stats.reject(err)
+            if sum(self.stats.rejected.values()) <= 10:
+                log.warning("state of %s rejected: %s", leader.entry.name, err)
             return
         leader.time, leader.arrived, leader.seen = m.time, time.perf_counter(), True
 
