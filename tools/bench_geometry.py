@@ -66,7 +66,7 @@ def _port() -> int:
 
 def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | None = None,
              crossed: bool = False, lowlatency: bool = False, geometry_cpu: int | None = None,
-             robots_cpu: int | None = None, own: bool = False, r2_cpu: int | None = None,
+             robots_cpu: int | None = None, own: bool = False,
              pins: list[str] | None = None, timing: list[str] | None = None) -> None:
     """Run the two-iiwa cell's processes and summarise its geometry process's compute times.
 
@@ -82,7 +82,6 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
         geometry_cpu: Pin the geometry process to this CPU.
         robots_cpu: Pin every driver and controller to this CPU.
         own: Robot 2 on its own motion (its driver runs its controller: four processes).
-        r2_cpu: Pin robot 2's processes to this CPU (over ``robots_cpu``).
         pins: ``PROCESS=CPU[:PRIO]`` (``r1.driver``, ``r2.controller``, ``geometry``, ...): that
             process on that CPU, under SCHED_FIFO at ``PRIO`` (0: normal scheduling), over all
             of the above.
@@ -112,11 +111,8 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
                 r["controller"]["cpu"] = [cpus[(i + 1) % 2]]
             if robots_cpu is not None:
                 r["driver"]["cpu"] = r["controller"]["cpu"] = [robots_cpu]
-            if r["name"] == "r2":
-                if own:
-                    r["motion"] = "own"
-                if r2_cpu is not None:
-                    r["driver"]["cpu"] = r["controller"]["cpu"] = [r2_cpu]
+            if own and r["name"] == "r2":
+                r["motion"] = "own"
         cell["geometry"]["scene"] = str(src.parent / cell["geometry"]["scene"])
         cell["geometry"]["process"] = {"listen": [f"tcp/127.0.0.1:{_port()}"], "rt_priority": geometry_rt}
         if geometry_cpu is not None:
@@ -168,6 +164,11 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
                     p.wait(timeout=20)
                 except subprocess.TimeoutExpired:
                     p.kill()
+        if not (folder / "geo_us.npy").exists():
+            tails = {name: (folder / f"{name}.log").read_text(errors="replace")[-1500:]
+                     for name in ("geometry", "r1.driver", "r1.controller") if (folder / f"{name}.log").exists()}
+            raise SystemExit(f"cell {mode}: the geometry process wrote no compute log (exit codes "
+                             f"{[p.returncode for p in procs]}); log tails: {json.dumps(tails, indent=1)}")
         us = np.load(folder / "geo_us.npy")
         us = us[us.size // 10:]
         drv = json.loads((folder / "r1.driver.json").read_text())
@@ -177,7 +178,6 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
               f"{'' if geometry_cpu is None else f', geometry on CPU {geometry_cpu}'}"
               f"{'' if robots_cpu is None else f', drivers and controllers on CPU {robots_cpu}'}"
               f"{', robot 2 on its own motion' if own else ''}"
-              f"{'' if r2_cpu is None else f', robot 2 on CPU {r2_cpu}'}"
               f"{'' if not pins else f', pinned {pins}'}"
               f"{'' if not timing else f', timing {timing}'}"
               f"{', low-latency transport' if lowlatency else ''}): "
@@ -223,7 +223,6 @@ def main() -> None:
                     help="pin every driver and controller to this CPU")
     ap.add_argument("--cell-own", action="store_true",
                     help="robot 2 on its own motion (its driver runs its controller: four processes)")
-    ap.add_argument("--r2-cpu", type=int, default=None, help="pin robot 2's processes to this CPU")
     ap.add_argument("--pin", action="append", default=[], metavar="PROCESS=CPU[:PRIO]",
                     help="one process on one CPU, SCHED_FIFO at PRIO (0: normal); repeatable, over the above")
     ap.add_argument("--timing", action="append", default=[], metavar="KEY=SECONDS",
@@ -232,7 +231,7 @@ def main() -> None:
     if args.cell is not None:
         run_cell(args.cell, args.cell_cycles, args.geometry_rt, args.cell_rt, crossed=args.cell_crossed,
                  lowlatency=args.cell_lowlatency, geometry_cpu=args.geometry_cpu, robots_cpu=args.robots_cpu,
-                 own=args.cell_own, r2_cpu=args.r2_cpu, pins=args.pin, timing=args.timing)
+                 own=args.cell_own, pins=args.pin, timing=args.timing)
         return
     if args.cell_log is not None:
         us = np.load(args.cell_log)

@@ -22,6 +22,17 @@ ROW_FIELDS = 12
 """Values per row: valid, distance, timestamp, robot point (3), obstacle point (3), velocity (3)."""
 
 
+def row_point(row: FloatArray, frame: str, origin: float) -> CriticalPoint:
+    """The critical point of one valid row (`ROW_FIELDS`), its timestamp in controller time.
+
+    Args:
+        row: One row, shape (12,) (its arrays are views of it).
+        frame: The row's robot frame.
+        origin: Robot time of controller time 0 [s].
+    """
+    return CriticalPoint(frame, row[3:6], row[6:9], row[9:12], float(row[1]), float(row[2]) - origin)
+
+
 class BusCriticalPointSource(CriticalPointSource):
     """The newest critical points received for a fixed list of pairs.
 
@@ -91,9 +102,5 @@ class BusCriticalPointSource(CriticalPointSource):
         if not self.received:
             return [None] * len(self._pairs)
         for i, r in enumerate(self._rows):
-            if r[0] == 0.0:
-                out.append(None)
-            else:
-                out.append(CriticalPoint(self._row_frames[i], r[3:6], r[6:9], r[9:12], float(r[1]),
-                                         float(r[2]) - self.origin))
+            out.append(None if r[0] == 0.0 else row_point(r, self._row_frames[i], self.origin))
         return out

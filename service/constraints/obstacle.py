@@ -71,7 +71,7 @@ from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from service.config.base import StrictModel, resolve_file
 from service.constraints.analytic_obstacles import AnalyticObstaclesConfig
-from service.constraints.bus_source import BusCriticalPointSource
+from service.constraints.bus_source import BusCriticalPointSource, row_point
 from service.constraints.critical_point import CriticalPoint, CriticalPointSource
 from service.constraints.frame_rows import norm3, point_row, point_velocity
 from service.constraints.shaped import ShapedConstraint
@@ -397,9 +397,7 @@ class ObstacleConstraint(ShapedConstraint):
         if not valid.all():
             self._rows_missing(~valid)
         for i in np.flatnonzero(valid & ~ok):  # touching points
-            cp = CriticalPoint(row_frames[i], rows[i, 3:6], rows[i, 6:9], rows[i, 9:12], float(rows[i, 1]),
-                               float(rows[i, 2]) - origin)
-            self._row(int(i), cp, snap, False)
+            self._row(int(i), row_point(rows[i], row_frames[i], origin), snap, False)
 
     def _update(self, snap: ModelSnapshot) -> None:
         m = self.pair_rows

@@ -535,9 +535,11 @@ class ControllerNode:
         self._cmd_pub.put(payload, attachment=self.client_id)
         t_sent = time.perf_counter()
         reply_us = (t_sent - t_arr) * 1e6
+        commanding = self.ctrl.commanding
+        cu = self.ctrl.status.compute_us
         if self.cycle_log is not None:
-            self.cycle_log.set_last(4, msg.seq, t_sent, self.ctrl.status.compute_us if self.ctrl.commanding
-                                    else math.nan, time.thread_time() - cpu)
+            self.cycle_log.set_last(4, msg.seq, t_sent, cu if commanding else math.nan,
+                                    time.thread_time() - cpu)
         self._last_cmd = payload  # the encoder's buffer: unchanged until the next new state
         self._last_msg = msg
         self.last_seq = msg.seq
@@ -546,8 +548,7 @@ class ControllerNode:
         self.reply.add(reply_us)
         if reply_us > self._reply_max:
             self._reply_max = reply_us
-        if self.ctrl.commanding:
-            cu = self.ctrl.status.compute_us
+        if commanding:
             self.compute.add(cu)
             if cu > self._compute_max:
                 self._compute_max = cu

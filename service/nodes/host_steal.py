@@ -132,9 +132,9 @@ class StealWatch:
     """A process's view of the steal on its CPUs: totals for its status, a warning when it grows.
 
     `update` reads ``/proc/stat`` at most every ``every`` seconds (a read: p50 19 / p99 30 µs on the
-    2-vCPU VM), so it can
-    sit in a loop's housekeeping. It warns (rate-limited to one line per ``warn_every``) when an
-    interval saw steal: on shared host cores a few milliseconds of it end an FRI session.
+    2-vCPU VM), so it can sit in a loop's housekeeping. It warns (rate-limited to one line per
+    ``warn_every``) when an interval saw steal: on shared host cores a few milliseconds of it end an
+    FRI session.
 
     Args:
         cpus: The process's CPUs (None or empty: every CPU).
