@@ -165,8 +165,8 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
                 except subprocess.TimeoutExpired:
                     p.kill()
         if not (folder / "geo_us.npy").exists():
-            tails = {name: (folder / f"{name}.log").read_text(errors="replace")[-1500:]
-                     for name in ("geometry", "r1.driver", "r1.controller") if (folder / f"{name}.log").exists()}
+            logs = [folder / f"{name}.log" for name in ("geometry", "r1.driver", "r1.controller")]
+            tails = {f.stem: f.read_text(errors="replace")[-1500:] for f in logs if f.exists()}
             raise SystemExit(f"cell {mode}: the geometry process wrote no compute log (exit codes "
                              f"{[p.returncode for p in procs]}); log tails: {json.dumps(tails, indent=1)}")
         us = np.load(folder / "geo_us.npy")
