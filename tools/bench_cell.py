@@ -6,6 +6,10 @@ the latency from the state's publication to the command's arrival at the driver 
 the late-reply and missed fractions, the time spent per connection quality and the session
 drops. In the same run it measures the floors with the same placement, each a ping-pong between
 two Python processes paced at 1 kHz with a 450-byte message (``--floors``): ``udp`` (raw UDP),
+``udp_work`` (raw UDP, the pong working ``--floor-work`` µs before it answers, a fixed count of
+interpreter loop turns calibrated hot: a cell whose controller computes that long and whose
+software adds nothing else; a CPU taken away during the work delays the answer as it would a
+controller's step, so its ``over_500us`` is the late-reply fraction the host alone allows),
 ``bare`` (bare Zenoh: the pong blocks in a FIFO channel's ``recv``), ``bare_cb`` (bare Zenoh:
 the pong answers in the subscriber callback) and ``zenoh`` (the project's bus layer: sessions
 from `BusConfig`, the pong answering in the callback as the controller does, the ping waiting
@@ -38,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import socket
 import subprocess
@@ -135,14 +140,29 @@ def _pace(tick: float) -> None:
         pass
 
 
-def _udp_pong(port: int, cpu: int | None, rt: int | None) -> None:
+def _turns_for(work_us: float) -> int:
+    """Interpreter loop turns that take ``work_us`` [µs] on this CPU, hot (best of 20 timings)."""
+    n = 20_000
+    best = math.inf
+    for _ in range(20):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            pass
+        best = min(best, time.perf_counter() - t0)
+    return max(0, round(work_us * 1e-6 / (best / n)))
+
+
+def _udp_pong(port: int, cpu: int | None, rt: int | None, work_us: float = 0.0) -> None:
     pin(cpu, rt)
+    turns = _turns_for(work_us) if work_us > 0.0 else 0
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", port))
     while True:
         data, addr = s.recvfrom(2048)
         if data == b"quit":
             return
+        for _ in range(turns):  # the work: a CPU taken away meanwhile delays the answer
+            pass
         s.sendto(data, addr)
 
 
@@ -328,13 +348,13 @@ def _zenoh_ping(port: int, cpu: int | None, rt: int | None, spin: float, seconds
     np.save(out, np.array(lat[100:]))
 
 
-FLOORS = ("udp", "bare", "bare_cb", "zenoh")
-"""Floors: raw UDP; bare Zenoh (pong blocked in recv); bare Zenoh answering in the callback; the
-project's bus layer."""
+FLOORS = ("udp", "udp_work", "bare", "bare_cb", "zenoh")
+"""Floors: raw UDP; raw UDP with work before each answer; bare Zenoh (pong blocked in recv); bare
+Zenoh answering in the callback; the project's bus layer."""
 
 
 def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, rt: int | None,
-              seconds: float, tmp: Path, lowlatency: bool = False) -> dict[str, float]:
+              seconds: float, tmp: Path, lowlatency: bool = False, work_us: float = 0.0) -> dict[str, float]:
     port = free_port()
     out = tmp / f"floor_{kind}.npy"
     me = [sys.executable, str(Path(__file__).resolve()), "_child"]
@@ -342,8 +362,9 @@ def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, 
     def child(name: str, **kw: Any) -> list[str]:
         return [*me, name, json.dumps(kw)]
 
-    if kind == "udp":
-        srv = subprocess.Popen(child("udp_pong", port=port, cpu=ctl_cpu, rt=rt))
+    if kind in ("udp", "udp_work"):
+        srv = subprocess.Popen(child("udp_pong", port=port, cpu=ctl_cpu, rt=rt,
+                                     work_us=work_us if kind == "udp_work" else 0.0))
         cli = child("udp_ping", port=port, cpu=drv_cpu, rt=rt, seconds=seconds, out=str(out))
     elif kind in ("bare", "bare_cb"):
         srv = subprocess.Popen(child("bare_pong", port=port, cpu=ctl_cpu, rt=rt, callback=kind == "bare_cb"))
@@ -504,6 +525,9 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=20.0, help="seconds of commanding per realtime run")
     ap.add_argument("--floor-seconds", type=float, default=10.0, help="seconds per ping-pong floor")
     ap.add_argument("--floors", default=",".join(FLOORS), help=f"comma-separated floors of {FLOORS}")
+    ap.add_argument("--floor-work", type=float, default=150.0,
+                    help="udp_work floor: the pong's work before each answer [µs] (about the cell's "
+                         "controller compute)")
     ap.add_argument("--solvers", default="augmented,dcts", help="comma-separated solver kinds")
     ap.add_argument("--stack", choices=("two", "scenario"), default="two",
                     help="two: every solver runs the scenario's tasks up to an OSC posture; "
@@ -534,12 +558,14 @@ def main() -> int:
     solvers = [s for s in a.solvers.split(",") if s]
     every = {k: v for k, v in (("diag_every", a.diag_every), ("truth_every", a.truth_every)) if v is not None}
     results["every"] = every
+    results["floor_work_us"] = a.floor_work
     for placement in [p for p in a.placements.split(",") if p]:
         drv_cpu, ctl_cpu, spin, rt = placement_cpus(placement)
         floors = {}
         for kind in [f for f in a.floors.split(",") if f]:
             floors[f"{kind}_rtt_us"] = run_floor(kind, drv_cpu, ctl_cpu, spin, rt, a.floor_seconds, tmp,
-                                                 lowlatency=a.lowlatency and kind == "zenoh")
+                                                 lowlatency=a.lowlatency and kind == "zenoh",
+                                                 work_us=a.floor_work)
             print(f"[{placement}] floor {kind}: {json.dumps(floors[f'{kind}_rtt_us'])}", flush=True)
         results["floors"][placement] = floors
         for solver in solvers:

@@ -67,7 +67,8 @@ def _port() -> int:
 def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | None = None,
              crossed: bool = False, lowlatency: bool = False, geometry_cpu: int | None = None,
              robots_cpu: int | None = None, own: bool = False,
-             pins: list[str] | None = None, timing: list[str] | None = None) -> None:
+             pins: list[str] | None = None, timing: list[str] | None = None,
+             scenarios: list[str] | None = None) -> None:
     """Run the two-iiwa cell's processes and summarise its geometry process's compute times.
 
     Args:
@@ -86,6 +87,8 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
             process on that CPU, under SCHED_FIFO at ``PRIO`` (0: normal scheduling), over all
             of the above.
         timing: ``KEY=SECONDS`` entries of the cell's ``timing`` (``spin``, ``spin_lead``, ...).
+        scenarios: ``ROBOT=PATH`` entries: that robot runs that scenario file instead of the
+            cell's (a path relative to the working directory).
     """
     src = ROOT / "configs/cells/two_iiwa.yaml"
     with tempfile.TemporaryDirectory(prefix="bench_geometry_") as tmp:
@@ -102,8 +105,15 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
         if lowlatency:
             cell["bus"]["lowlatency"] = True
         cpus = sorted(os.sched_getaffinity(0))
+        chosen: dict[str, str] = {}
+        for item in scenarios or []:
+            robot, _, file = item.partition("=")
+            if robot not in {r["name"] for r in cell["robots"]} or not Path(file).is_file():
+                raise SystemExit(f"--scenario {item!r}: expected ROBOT=PATH with ROBOT one of "
+                                 f"{[r['name'] for r in cell['robots']]} and PATH an existing file")
+            chosen[robot] = str(Path(file).resolve())
         for i, r in enumerate(cell["robots"]):
-            r["scenario"] = str(src.parent / r["scenario"])
+            r["scenario"] = chosen.get(r["name"], str(src.parent / r["scenario"]))
             r["driver"] = {"listen": [f"tcp/127.0.0.1:{_port()}"], "rt_priority": cell_rt}
             r["controller"] = {"listen": [f"tcp/127.0.0.1:{_port()}"], "rt_priority": cell_rt}
             if crossed and len(cpus) > 1:
@@ -227,11 +237,13 @@ def main() -> None:
                     help="one process on one CPU, SCHED_FIFO at PRIO (0: normal); repeatable, over the above")
     ap.add_argument("--timing", action="append", default=[], metavar="KEY=SECONDS",
                     help="a timing entry of the cell (spin, spin_lead, ...); repeatable")
+    ap.add_argument("--scenario", action="append", default=[], metavar="ROBOT=PATH",
+                    help="that robot runs that scenario file instead of the cell's; repeatable")
     args = ap.parse_args()
     if args.cell is not None:
         run_cell(args.cell, args.cell_cycles, args.geometry_rt, args.cell_rt, crossed=args.cell_crossed,
                  lowlatency=args.cell_lowlatency, geometry_cpu=args.geometry_cpu, robots_cpu=args.robots_cpu,
-                 own=args.cell_own, pins=args.pin, timing=args.timing)
+                 own=args.cell_own, pins=args.pin, timing=args.timing, scenarios=args.scenario)
         return
     if args.cell_log is not None:
         us = np.load(args.cell_log)

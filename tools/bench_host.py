@@ -8,7 +8,12 @@ Two measurements, with the host's settings (`service.nodes.host_tuning`) recorde
    Once on each CPU while the others idle (``alone``), once on all CPUs together (``all``): a
    virtual machine whose vCPUs are all busy may be descheduled by its host. Reported per CPU:
    the fraction of milliseconds holding a gap longer than 50/100/200/300/500 µs, and the longest.
-   A cell cannot answer within 0.5 ms more reliably than its CPUs stay with it.
+   A cell cannot answer within 0.5 ms more reliably than its CPUs stay with it. The gaps are
+   also folded on the clock (``phase``): for a period of 4 ms (the guest kernel's tick at
+   ``CONFIG_HZ=250``) and 10 ms, the share of the lost time that falls in the busiest twentieth
+   of the period (uniform: 5 %). A large share says the CPU is taken at one instant of each
+   tick: on a virtual machine, the exit of the timer interrupt is where the host may run
+   something else on the vCPU's core.
 2. **Cost of sleeping.** A fixed piece of model and linear-algebra work (`pin.computeAllTerms`
    of the iiwa and a few small numpy products and solves, about the size of a controller's cycle)
    timed back to back (``hot``), after a 0.7 ms busy wait (``spin``) and after a 0.7 ms sleep
@@ -47,11 +52,14 @@ def _fifo() -> bool:
 
 
 def gap_child(cpu: int, seconds: float, out: Path) -> None:
-    """Read the clock on ``cpu`` for ``seconds`` (busy 0.9 s per second); save the gaps [µs]."""
+    """Read the clock on ``cpu`` for ``seconds`` (busy 0.9 s per second); save the gaps.
+
+    The saved array has rows ``(start [s, perf_counter], length [µs])``.
+    """
     os.sched_setaffinity(0, {cpu})
     fifo = _fifo()
     pc = time.perf_counter
-    gaps: list[float] = []
+    gaps: list[tuple[float, float]] = []
     busy = 0.0
     end = pc() + seconds
     while pc() < end:
@@ -61,22 +69,46 @@ def gap_child(cpu: int, seconds: float, out: Path) -> None:
         while t < stop:
             t2 = pc()
             if t2 - t > 20e-6:
-                gaps.append(t2 - t)
+                gaps.append((t, t2 - t))
             t = t2
         busy += t - start
         time.sleep(0.1)
-    np.save(out, np.array(gaps) * 1e6)
+    table = np.array(gaps).reshape(-1, 2)
+    table[:, 1] *= 1e6
+    np.save(out, table)
     out.with_suffix(".json").write_text(json.dumps({"busy_s": busy, "fifo": fifo}))
 
 
-def gap_stats(gaps_us: np.ndarray, busy_s: float) -> dict[str, Any]:
-    """Gaps per threshold as counts and as a fraction of the busy milliseconds."""
+PHASE_PERIODS_S = (0.004, 0.01)
+"""Periods the gaps are folded on [s]: the guest's 250 Hz tick, and 10 ms."""
+PHASE_BINS = 20
+
+
+def gap_phase(start_s: np.ndarray, gaps_us: np.ndarray, period: float) -> dict[str, float]:
+    """Fold the gaps' start times on ``period`` [s]: the busiest of `PHASE_BINS` bins.
+
+    Returns the bin's start within the period [µs], its share of the lost time and of the gaps.
+    """
+    if not gaps_us.size:
+        return {"bin_us": 0.0, "time_share": 0.0, "count_share": 0.0}
+    phase = np.minimum((np.mod(start_s, period) / period * PHASE_BINS).astype(np.int64), PHASE_BINS - 1)
+    lost = np.bincount(phase, weights=gaps_us, minlength=PHASE_BINS)
+    top = int(lost.argmax())
+    return {"bin_us": top * period / PHASE_BINS * 1e6, "time_share": float(lost[top] / lost.sum()),
+            "count_share": float(np.mean(phase == top))}
+
+
+def gap_stats(gaps: np.ndarray, busy_s: float) -> dict[str, Any]:
+    """Gaps (rows ``(start [s], length [µs])``) per threshold as counts and as a fraction of the
+    busy milliseconds, and folded on `PHASE_PERIODS_S`."""
     ms = max(busy_s * 1e3, 1.0)
+    start_s, gaps_us = gaps[:, 0], gaps[:, 1]
     out: dict[str, Any] = {"busy_s": busy_s, "max_us": float(gaps_us.max()) if gaps_us.size else 0.0,
                            "lost_ms": float(gaps_us.sum() / 1e3)}
     for th in THRESHOLDS_US:
         n = int(np.sum(gaps_us > th))
         out[f"over_{th}us"] = {"count": n, "fraction_of_ms": n / ms}
+    out["phase"] = {f"{p * 1e3:g}ms": gap_phase(start_s, gaps_us, p) for p in PHASE_PERIODS_S}
     return out
 
 
@@ -177,6 +209,12 @@ def main() -> int:
             row = "  ".join(f"{100 * r[f'over_{th}us']['fraction_of_ms']:6.3f}" for th in THRESHOLDS_US)
             print(f"  CPU {cpu} {kind:5s} {'FIFO' if r['fifo'] else 'OTHER':5s}                        "
                   f"{row}   {r['max_us']:.0f}")
+    print("lost time in the busiest twentieth of a period (uniform 5 %):")
+    for kind in ("alone", "all"):
+        for cpu, r in results[kind].items():
+            fold = ", ".join(f"{k}: {100 * v['time_share']:.0f} % at {v['bin_us']:.0f} µs"
+                             for k, v in r["phase"].items())
+            print(f"  CPU {cpu} {kind:5s} lost {r['lost_ms']:.1f} ms; {fold}")
     sc = results["sleep_cost"]
     print(f"work p50/p99 [µs]: hot {sc['hot']['p50']:.1f}/{sc['hot']['p99']:.1f}, after 0.7 ms busy wait "
           f"{sc['spin']['p50']:.1f}/{sc['spin']['p99']:.1f}, after 0.7 ms sleep {sc['sleep']['p50']:.1f}/"

@@ -261,16 +261,22 @@ class ObstacleConstraint(ShapedConstraint):
         self._tmp_row = np.zeros(nv)
         self.batched = True
         """Evaluate a source's row table at once (False: the per-row path; the same rows)."""
-        k = len(self._frames)
-        self._FJ = np.zeros((k, 6, nv))
-        self._Fp = np.zeros((k, 3))
-        self._Fv = np.zeros((k, 6))
-        self._Fa = np.zeros((k, 6))
-        self._Jrows = np.zeros((m, 6, nv))
-        self._W6 = np.zeros((m, 6))
+        self._Fp = np.zeros((len(self._frames), 3))  # the frames' origins
+        self._Fp_flat = self._Fp.reshape(-1)
+        self._p_views: list[FloatArray] = []
+        self._snap_seen: ModelSnapshot | None = None
+        self._blocks_ok = False
+        self._Jrows = np.zeros((m, 6, nv))  # each row's frame Jacobian
+        self._mot = np.zeros((m, 12))  # each row's frame twist and J̇ q̇
+        self._B = np.zeros((m, 4, 3))  # per row: u, r × u, r, ω (the frame's angular velocity)
+        self._W6 = self._B[:, :2].reshape(m, 6)  # [u, r × u]: the row's wrench direction (a view)
+        self._BT = self._B.transpose(0, 2, 1)
+        self._G = np.zeros((m, 4, 4))  # per row: the dot products of the four (B Bᵀ)
         self._Jc = np.zeros((m, nv))
+        self._negd = np.zeros(m)
         self._row_frames: tuple[str, ...] | None = None
-        self._fi = np.zeros(m, dtype=np.intp)
+        self._fi = np.zeros(m, dtype=np.intp)  # row -> index in `frames`
+        self._bi = np.zeros(m, dtype=np.intp)  # row -> block of the snapshot's frame stacks
 
     @property
     def pairs(self) -> tuple[str, ...]:
@@ -339,65 +345,79 @@ class ObstacleConstraint(ShapedConstraint):
             self._c[i] = max(self._c[i], float(self.c_max[i]))
 
     def _rows_batched(self, snap: ModelSnapshot, rows: FloatArray, row_frames: tuple[str, ...],
-                      origin: float) -> None:
+                      origin: float) -> bool:
         """Every pair row from the source's table at once (fresh data; `_row`'s formulas).
 
-        Touching points go through `_row`; rows without a point are missing.
+        Touching points go through `_row`; rows without a point are missing. Returns False
+        (nothing written) when the snapshot keeps no stacked frame arrays; `_update` then takes
+        the per-row path.
         """
-        m = self.pair_rows
-        if row_frames is not self._row_frames:
+        jac, motion = snap.frame_jacobians, snap.frame_motion
+        if jac is None or motion is None:
+            return False
+        if row_frames is not self._row_frames or snap is not self._snap_seen:
             index = {f: k for k, f in enumerate(self._frames)}
             self._fi[:] = [index[f] for f in row_frames]
-            self._row_frames = row_frames
+            self._bi[:] = [snap.frame(f).block for f in row_frames]
+            # the frames' positions are views the snapshot refreshes in place
+            self._p_views = [snap.frame(f).p for f in self._frames]
+            self._blocks_ok = bool((self._bi >= 0).all())
+            self._row_frames, self._snap_seen = row_frames, snap
+        if not self._blocks_ok:  # pragma: no cover - a model's frames always have a block
+            return False
         valid = rows[:, 0] != 0.0
-        if not valid.any():  # nothing in range: every row missing, nothing to evaluate
+        n_valid = int(np.count_nonzero(valid))
+        if not n_valid:  # nothing in range: every row missing, nothing to evaluate
             self._rows_missing(~valid)
-            return
-        fs = [snap.frame(name) for name in self._frames]
-        np.stack([f.J for f in fs], out=self._FJ)
-        np.stack([f.p for f in fs], out=self._Fp)
-        np.stack([f.v for f in fs], out=self._Fv)
-        np.stack([f.dJdq for f in fs], out=self._Fa)
-        if not np.isfinite(rows[valid, 1:]).all():
+            return True
+        if not np.isfinite(rows).all() and not np.isfinite(rows[valid, 1:]).all():
             bad = int(np.flatnonzero(valid & ~np.isfinite(rows[:, 1:]).all(axis=1))[0])
             raise SafetyStop(f"constraint {self.name!r}: pair {self.pairs[bad]!r}: non-finite critical point")
-        fi = self._fi
+        m = self.pair_rows
         dist, p_rob, p_obs, v_obs = rows[:, 1], rows[:, 3:6], rows[:, 6:9], rows[:, 9:12]
+        np.concatenate(self._p_views, out=self._Fp_flat)
+        Jrows = np.take(jac, self._bi, axis=0, out=self._Jrows)
+        mot = np.take(motion, self._bi, axis=0, out=self._mot)
+        B, w6 = self._B, self._W6
+        u, r, w = B[:, 0], B[:, 2], B[:, 3]
         diff = p_obs - p_rob
         gap = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         ok = valid & (gap > _TOUCH)
-        scale = np.where(dist >= 0.0, 1.0, -1.0) / np.where(ok, gap, 1.0)
-        u = diff * scale[:, None]
-        r = p_rob - self._Fp[fi]
-        np.take(self._FJ, fi, axis=0, out=self._Jrows)
-        tw, acc = self._Fv[fi], self._Fa[fi]
-        w = tw[:, 3:]
-        w6 = self._W6
-        w6[:, :3] = u
-        w6[:, 3:] = _cross_rows(r, u)
-        np.einsum("mk,mkn->mn", w6, self._Jrows, out=self._Jc)
-        wxr = _cross_rows(w, r)
-        # n·a_o + α·(r × n) + (ω × r)·(n × ω): `point_row`'s drift
-        drift = np.einsum("mk,mk->m", w6, acc) + np.einsum("ij,ij->i", wxr, _cross_rows(u, w))
-        dc = self._Jc @ snap.dq - np.einsum("ij,ij->i", u, v_obs)
-        age = snap.t - (rows[:, 2] - origin)
-        stale = ok & (age > 0.0)
-        if stale.any():
-            vp = tw[:, :3] + wxr  # the robot point's velocity
-            closing = np.sqrt(np.einsum("ij,ij->i", v_obs, v_obs)) + np.sqrt(np.einsum("ij,ij->i", vp, vp))
-            dist = np.where(stale, dist - closing * age, dist)
         ok2 = ok[:, None]
+        # u = ±diff / gap (away from the obstacle when apart, towards it inside); other rows keep
+        # their last (finite) values and are not written back
+        np.divide(diff, np.copysign(gap, dist + 0.0)[:, None], out=u, where=ok2)
+        np.take(self._Fp, self._fi, axis=0, out=r)
+        np.subtract(p_rob, r, out=r)
+        np.einsum("ijk,mj,mk->mi", _EPS, r, u, out=B[:, 1])  # r × u
+        np.copyto(w, mot[:, 3:6])
+        np.einsum("mk,mkn->mn", w6, Jrows, out=self._Jc)
+        G = np.matmul(B, self._BT, out=self._G)
+        # `point_row`'s drift n·a_o + α·(r × n) + (ω × r)·(n × ω), the last term as
+        # (ω·n)(r·ω) - |ω|² (r·n); ċ = n·v_o + (r × n)·ω - n·v_obs
+        drift = np.einsum("mk,mk->m", w6, mot[:, 6:])
+        drift += G[:, 3, 0] * G[:, 2, 3] - G[:, 3, 3] * G[:, 2, 0]
+        dc = np.einsum("mk,mk->m", w6, mot[:, :6]) - np.einsum("ij,ij->i", u, v_obs)
+        age = np.subtract(snap.t + origin, rows[:, 2])
+        stale = ok & (age > 0.0)
+        negd = np.negative(dist, out=self._negd)
+        if stale.any():  # c = -(d - (|v_obs| + |v_point|) age)
+            vp = mot[:, :3] + _cross_rows(w, r)  # the robot point's velocity
+            closing = np.sqrt(np.einsum("ij,ij->i", v_obs, v_obs)) + np.sqrt(np.einsum("ij,ij->i", vp, vp))
+            np.add(negd, closing * age, out=negd, where=stale)
         np.copyto(self._J[:m], self._Jc, where=ok2)
         np.copyto(self._dJdq[:m], drift, where=ok)
         np.copyto(self._dc[:m], dc, where=ok)
-        np.copyto(self._c[:m], -dist, where=ok)
+        np.copyto(self._c[:m], negd, where=ok)
         np.copyto(self.direction, u, where=ok2)
         self._has_dir |= ok
         self.stale[:] = stale
-        if not valid.all():
+        if n_valid < m:
             self._rows_missing(~valid)
-        for i in np.flatnonzero(valid & ~ok):  # touching points
-            self._row(int(i), row_point(rows[i], row_frames[i], origin), snap, False)
+        if int(np.count_nonzero(ok)) < n_valid:
+            for i in np.flatnonzero(valid & ~ok):  # touching points
+                self._row(int(i), row_point(rows[i], row_frames[i], origin), snap, False)
+        return True
 
     def _update(self, snap: ModelSnapshot) -> None:
         m = self.pair_rows
@@ -416,9 +436,8 @@ class ObstacleConstraint(ShapedConstraint):
         self.stopping = self.stop_rows > 0 and age_data > self.max_age + self.brake_after
         self.missing[:] = False
         self.stale[:] = False
-        if table is not None and not self.conservative:
-            self._rows_batched(snap, *table)
-        else:
+        batched = table is not None and not self.conservative and self._rows_batched(snap, *table)
+        if not batched:
             if table is not None:
                 points = self.source.critical_points(snap)
             for i, cp in enumerate(points):
@@ -464,7 +483,7 @@ class ObstacleConstraint(ShapedConstraint):
         m = self.pair_rows
         self.missing[:] = gone
         self._inactive[:m] |= gone
-        self._J[:m][gone] = 0.0
+        np.copyto(self._J[:m], 0.0, where=gone[:, None])
         np.copyto(self._dJdq[:m], 0.0, where=gone)
         np.copyto(self._dc[:m], 0.0, where=gone)
         np.copyto(self._c[:m], self.c_max[:m] - 1.0, where=gone)

@@ -173,6 +173,8 @@ class RobotModel:
             q=self._q, dq=self._dq, M=self._M,
             M_inv=_live_view(lambda: d.Minv, d, "data.Minv"),
             L=np.zeros((n, n)), nu=self._nu, g=self._g, frames={}, nle=self._nle,
+            frame_jacobians=self._stack.reshape(cap, _ROWS, n)[:, :6],
+            frame_motion=self._stack_q.reshape(cap, _ROWS),
         )
         for name in ("tcp", "flange", *frames):
             self.track_frame(name)
@@ -218,6 +220,7 @@ class RobotModel:
             J=_readonly(block[:6]),
             dJdq=_readonly(block_q[6:]),
             v=_readonly(block_q[:6]),
+            block=k,
         )
         frames[urdf_name] = state
         if name != urdf_name:

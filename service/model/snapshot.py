@@ -36,6 +36,8 @@ class FrameState:
         dJdq: ``J̇ q̇ ∈ R^6``: the classical acceleration of the origin [m/s²] and the angular
             acceleration [rad/s²] at zero joint acceleration, world axes.
         v: Twist ``J q̇ ∈ R^6`` [m/s, rad/s].
+        block: Index of this frame's rows in the snapshot's stacked frame arrays
+            (`ModelSnapshot.frame_jacobians`, `ModelSnapshot.frame_motion`); -1: not in them.
     """
 
     name: str
@@ -44,6 +46,7 @@ class FrameState:
     J: FloatArray
     dJdq: FloatArray
     v: FloatArray
+    block: int = -1
 
 
 class ModelSnapshot:
@@ -59,11 +62,16 @@ class ModelSnapshot:
         g: Gravity torques [Nm], shape (nv,). Dynamics: ``M q̈ + ν + g = τ + τ_ext``.
         nle: ``ν + g`` [Nm], shape (nv,) (the model's own sum, so ``M q̈ + nle`` is one addition).
         frames: Frame name -> `FrameState` for every frame the model was asked to track.
+        frame_jacobians: Every tracked frame's ``J`` stacked, shape (blocks, 6, nv): frame ``f``
+            is ``frame_jacobians[f.block]`` (None: the owner keeps no stack). Frames that
+            coincide share a block.
+        frame_motion: Every tracked frame's twist and ``J̇ q̇`` stacked, shape (blocks, 12):
+            ``[v; dJdq]`` of frame ``f`` is ``frame_motion[f.block]`` (None: no stack).
     """
 
     __slots__ = (
-        "M", "M_inv", "_L", "_L_buf", "_L_stale", "_nu", "_nu_buf", "_nu_stale", "dq", "frames", "g",
-        "nle", "q", "t",
+        "M", "M_inv", "_L", "_L_buf", "_L_stale", "_nu", "_nu_buf", "_nu_stale", "dq", "frame_jacobians",
+        "frame_motion", "frames", "g", "nle", "q", "t",
     )
 
     def __init__(
@@ -78,6 +86,8 @@ class ModelSnapshot:
         g: FloatArray,
         frames: dict[str, FrameState],
         nle: FloatArray,
+        frame_jacobians: FloatArray | None = None,
+        frame_motion: FloatArray | None = None,
     ) -> None:
         """Wrap the owner's buffers; ``L`` and ``nu`` are the buffers ``L`` and ``ν`` are written to.
 
@@ -97,6 +107,8 @@ class ModelSnapshot:
         self.g = _readonly(g)
         self.nle = _readonly(nle)
         self.frames = frames
+        self.frame_jacobians = None if frame_jacobians is None else _readonly(frame_jacobians)
+        self.frame_motion = None if frame_motion is None else _readonly(frame_motion)
 
     @property
     def L(self) -> FloatArray:

@@ -19,6 +19,13 @@ A ``compute_late`` cycle is further told apart by the answering thread's CPU tim
 when the take-to-send wall time exceeds that CPU time by more than ``preempted`` (the thread was
 off its CPU: another process, an interrupt, the host), else ``on_cpu`` (the work itself was slow).
 
+The compute-late cycles are also folded on the counter (``phase``): for a period of 4, 10 and
+20 cycles, the share at the most common residue against the uniform ``1 / period``. A cause that
+repeats on the clock (a kernel tick of the guest at 250 Hz, something on the host every 10 ms)
+shows as a share well above uniform at one period; the project's own periodic work has its own
+period (diagnostics every ``diag_every`` cycles, ground truth every ``truth_every``), so running
+with other values of those tells them apart.
+
 With the host's steal counters sampled beside the run (`service.nodes.host_steal`), it also
 says how many bad cycles of each cause lie within ``steal_window`` of a tick of steal on the
 driver's or the controller's CPU, beside the share of all cycles that do (the base rate).
@@ -88,6 +95,22 @@ def _near_ticks(t: np.ndarray, steal: np.ndarray, col: int, half: float) -> np.n
     return hit
 
 
+PHASE_PERIODS = (4, 10, 20)
+"""Periods [cycles] the compute-late cycles are folded on (`attribute`'s ``phase``)."""
+
+
+def _phase(seq: np.ndarray) -> dict[str, Any]:
+    """The most common residue of ``seq`` (cycle counters) for each of `PHASE_PERIODS`."""
+    out: dict[str, Any] = {}
+    s = seq[np.isfinite(seq)].astype(np.int64)
+    for p in PHASE_PERIODS:
+        counts = np.bincount(s % p, minlength=p) if s.size else np.zeros(p, dtype=np.int64)
+        top = int(counts.argmax())
+        out[str(p)] = {"residue": top, "share": float(counts[top] / s.size) if s.size else 0.0,
+                       "uniform": 1.0 / p}
+    return out
+
+
 def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """First index and length of each run of consecutive True in ``mask``."""
     d = np.diff(np.r_[0, mask.astype(np.int8), 0])
@@ -111,7 +134,9 @@ def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresho
         latency's controller part, publication to the reply's send stamp, and its robot part,
         send stamp to arrival), ``compute_late_split`` (``preempted`` / ``on_cpu`` counts),
         ``answer_us`` (the controller's take-to-send wall and CPU time, of all answers and of the
-        compute-late ones), ``outages`` (runs of three or more consecutive ``state_late``
+        compute-late ones), ``phase`` (the compute-late cycles folded on the counter, see the
+        module docstring: per period in cycles, the top residue, its share and ``1 / period``),
+        ``outages`` (runs of three or more consecutive ``state_late``
         cycles: count, cycles, longest) and, with ``steal``, ``steal`` (stolen ms on each CPU, the
         share of bad cycles of each cause near a tick, and the base rate).
 
@@ -167,6 +192,7 @@ def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresho
         "answer_us": {"wall": _pct(own * 1e6), "cpu": _pct(cpu * 1e6),
                       "compute_late_wall": _pct(own[compute] * 1e6),
                       "compute_late_cpu": _pct(cpu[compute] * 1e6)},
+        "phase": _phase(seq[compute]),
     }
     starts, runs = _runs(state)
     outage = runs >= 3

@@ -96,6 +96,11 @@ class AugmentedProjectorSolver(ProjectorSolver):
         self._fast_snap: ModelSnapshot | None = None
         self._all_rows = False  # task 1's rows of B hold J₁ (all rows) this cycle
 
+    @property
+    def closed_form_used(self) -> bool:
+        """The last call's torque came from the closed form (`_fast_begin`), not level by level."""
+        return self._fast
+
     def projector(self, i: int) -> FloatArray:
         """The projector ``Nᵢ`` applied to task ``i`` in the last call (read-only view).
 

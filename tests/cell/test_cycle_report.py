@@ -156,6 +156,27 @@ def test_attribution_against_a_run_with_known_causes() -> None:
     assert attribute(drv, ctl)["by_cause"] == expect
 
 
+def test_attribution_folds_compute_late_cycles_on_the_counter() -> None:
+    """Compute-late cycles at counters 3, 13, 23, ... and three others: the 10- and 20-cycle
+    folds find residue 3 (and 3 or 13), the 4-cycle fold splits them over two residues."""
+    n = 2000
+    periodic = set(range(3, n, 10))
+    others = {500, 1001, 1502}
+    drv, ctl = _build(n, robot=set(), state=set(), compute=periodic | others, skipped=set(), silent=set())
+    r = attribute(drv, ctl)
+    late = np.array(sorted(periodic | others))
+    assert r["by_cause"]["compute_late"] == late.size
+    ph = r["phase"]
+    assert ph["10"] == {"residue": 3, "share": pytest.approx(len(periodic) / late.size), "uniform": 0.1}
+    assert ph["20"]["residue"] in (3, 13) and ph["20"]["uniform"] == 0.05
+    # brute force: the largest residue count of each fold
+    for p in (4, 10, 20):
+        counts = [int((late % p == k).sum()) for k in range(p)]
+        assert ph[str(p)]["share"] == pytest.approx(max(counts) / late.size)
+        assert ph[str(p)]["residue"] == counts.index(max(counts))
+    assert ph["4"]["share"] < 0.6 * ph["10"]["share"]  # every other residue of 4 (10 = 2 mod 4)
+
+
 def test_attribution_with_steal_ticks_against_a_brute_force_count() -> None:
     n = 3000
     state = set(range(1000, 1006)) | set(range(2500, 2505))

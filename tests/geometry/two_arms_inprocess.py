@@ -38,6 +38,7 @@ class InprocessRun:
         data_age: Age of its data [s], shape (k,).
         failures: Solver failures of robot 1's controller.
         events: Robot 1's controller events.
+        closed_form: Robot 1's solver took the augmented solver's closed form, shape (k,).
     """
 
     t: Any
@@ -50,6 +51,7 @@ class InprocessRun:
     data_age: Any
     failures: int
     events: list[str]
+    closed_form: Any
 
 
 def _robot(name: str, scenario: str) -> tuple[MujocoFriRobot, Controller, Any]:
@@ -64,16 +66,17 @@ def _robot(name: str, scenario: str) -> tuple[MujocoFriRobot, Controller, Any]:
 
 
 def run_inprocess(steps: int, *, withhold: tuple[int, int] | None = None,
-                  r1: str = "r1.yaml") -> InprocessRun:
+                  r1: str = "r1.yaml", r2: str = "r2.yaml") -> InprocessRun:
     """Run both robots for ``steps`` commanding cycles.
 
     Args:
         steps: Cycles.
         withhold: ``(first, end)``: no critical points in cycles ``first <= k < end``.
         r1: Robot 1's scenario file in ``configs/cells/two_iiwa``.
+        r2: Robot 2's scenario file there.
     """
     scene = load_yaml_model(CELL_DIR / "scene.yaml", SceneConfig).build()
-    robots = {"r1": _robot("r1", r1), "r2": _robot("r2", "r2.yaml")}
+    robots = {"r1": _robot("r1", r1), "r2": _robot("r2", r2)}
     geo = {n: RobotModel(rc, frames=scene.frames(n)) for n, (_, _, rc) in robots.items()}
     con = next(c for c in robots["r1"][1].constraints if isinstance(c, ObstacleConstraint))
     src = con.source
@@ -94,6 +97,7 @@ def run_inprocess(steps: int, *, withhold: tuple[int, int] | None = None,
     t = np.zeros(steps)
     flags = np.zeros((steps, 2), dtype=bool)
     age = np.zeros(steps)
+    closed = np.zeros(steps, dtype=bool)
     for k in range(steps):
         msgs = {n: r.monitoring() for n, (r, _, _) in robots.items()}
         off = withhold is not None and withhold[0] <= k < withhold[1]
@@ -120,10 +124,11 @@ def run_inprocess(steps: int, *, withhold: tuple[int, int] | None = None,
         t[k] = c1.time_of(m1)
         flags[k] = con.conservative, con.stopping
         age[k] = con.data_age
+        closed[k] = bool(getattr(c1.solver, "closed_form_used", False))
     c1 = robots["r1"][1]
     events = [f"{e.t:.3f} {e.kind}: {e.detail}" for e in c1.status.events]
     return InprocessRun(t, out["q1"], out["dq1"], out["q2"], out["dq2"], flags[:, 0], flags[:, 1], age,
-                        c1.status.solver_failures, events)
+                        c1.status.solver_failures, events, closed)
 
 
 def shortest(run: InprocessRun, *, frozen_r2_at: int | None = None) -> Any:

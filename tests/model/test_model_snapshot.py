@@ -65,6 +65,33 @@ def test_frame_tracked_later_keeps_earlier_states_valid(
     assert snap.frame("flange") is flange
 
 
+def test_stacked_frame_arrays_hold_every_tracked_frame(
+    model: RobotModel, cfg: RobotConfig, states: States
+) -> None:
+    """``frame_jacobians[f.block]`` and ``frame_motion[f.block]`` are ``J`` and ``[v; dJdq]`` of
+    every tracked frame, also of one tracked after the first update; read-only like the rest."""
+    (q0, dq0), (q1, dq1) = states[:2]
+    snap = model.update(q0, dq0)
+    name = model.model.names[3]
+    model.track_frame(name)
+    model.update(q1, dq1)
+    jac, motion = snap.frame_jacobians, snap.frame_motion
+    assert jac is not None and motion is not None
+    fresh = RobotModel(cfg, frames=tuple(snap.frames)).update(q1, dq1)
+    for key in snap.frames:
+        f = snap.frame(key)
+        assert f.block >= 0
+        np.testing.assert_array_equal(jac[f.block], f.J)
+        np.testing.assert_array_equal(motion[f.block], np.concatenate((f.v, f.dJdq)))
+        np.testing.assert_allclose(jac[f.block], fresh.frame(key).J, atol=1e-14)
+        np.testing.assert_allclose(motion[f.block, 6:], fresh.frame(key).dJdq, atol=1e-12)
+        np.testing.assert_allclose(motion[f.block, :6], fresh.frame(key).J @ dq1, atol=1e-12)
+    with pytest.raises(ValueError):
+        jac[0, 0, 0] = 1.0
+    with pytest.raises(ValueError):
+        motion[0, 0] = 1.0
+
+
 def test_coinciding_frames_report_their_own_names(
     model: RobotModel, cfg: RobotConfig, states: States
 ) -> None:
