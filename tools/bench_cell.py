@@ -189,7 +189,7 @@ def _udp_ping(port: int, cpu: int | None, rt: int | None, seconds: float, out: s
         try:
             s.recvfrom(2048)
         except TimeoutError:
-            continue
+            pass  # counted with the 0.5 s it waited (never a reply in time)
         lat.append((time.perf_counter() - t0) * 1e6)
     s.sendto(b"quit", ("127.0.0.1", port))
     np.save(out, np.array(lat[100:]))

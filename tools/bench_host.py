@@ -10,7 +10,7 @@ Two measurements, with the host's settings (`service.nodes.host_tuning`) recorde
    the fraction of milliseconds holding a gap longer than 50/100/200/300/500 µs, and the longest.
    A cell cannot answer within 0.5 ms more reliably than its CPUs stay with it. The gaps are
    also folded on the clock (``phase``): for a period of 4 ms (the guest kernel's tick at
-   ``CONFIG_HZ=250``) and 10 ms, the share of the lost time that falls in the busiest twentieth
+   ``CONFIG_HZ=250``), 10 ms and 50 ms, the share of the lost time that falls in the busiest twentieth
    of the period (uniform: 5 %). A large share says the CPU is taken at one instant of each
    tick: on a virtual machine, the exit of the timer interrupt is where the host may run
    something else on the vCPU's core.
@@ -79,8 +79,9 @@ def gap_child(cpu: int, seconds: float, out: Path) -> None:
     out.with_suffix(".json").write_text(json.dumps({"busy_s": busy, "fifo": fifo}))
 
 
-PHASE_PERIODS_S = (0.004, 0.01)
-"""Periods the gaps are folded on [s]: the guest's 250 Hz tick, and 10 ms."""
+PHASE_PERIODS_S = (0.004, 0.01, 0.05)
+"""Periods the gaps are folded on [s]: the guest's 250 Hz tick, 10 ms, and 50 ms (where this VM's
+host takes both vCPUs for milliseconds, docs/host.md)."""
 PHASE_BINS = 20
 
 

@@ -380,7 +380,9 @@ def format_report(report: dict[str, Any]) -> str:
         if a:
             st = a.get("steal", {})
             lines.append(f"    bad cycles by cause {a['by_cause']}, outages (>= 3 states late in a row) "
-                         f"{a['outages']['count']} of {a['outages']['cycles']} cycles; steal "
+                         f"{a['outages']['count']} of {a['outages']['cycles']} cycles "
+                         f"({a['outages']['phase']['share'] * 100:.0f} % starting in one 2.5 ms "
+                         f"twentieth of 50 ms); steal "
                          f"{st.get('driver_cpu_ms', 0):.0f} / {st.get('controller_cpu_ms', 0):.0f} ms on the "
                          f"driver's / controller's CPU; compute-late answers {a['compute_late_split']}")
     for r, c in report["controllers"].items():

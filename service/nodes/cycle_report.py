@@ -26,6 +26,10 @@ shows as a share well above uniform at one period; the project's own periodic wo
 period (diagnostics every ``diag_every`` cycles, ground truth every ``truth_every``), so running
 with other values of those tells them apart.
 
+The outages (three or more states in a row taken late) are folded the same way on time, over a
+50 ms period: on the 2-vCPU VM of docs/host.md they start in one 2.5 ms twentieth of it, at a
+phase that drifts a few ppm against the guest's clock (a periodic event of the host).
+
 With the host's steal counters sampled beside the run (`service.nodes.host_steal`), it also
 says how many bad cycles of each cause lie within ``steal_window`` of a tick of steal on the
 driver's or the controller's CPU, beside the share of all cycles that do (the base rate).
@@ -111,6 +115,22 @@ def _phase(seq: np.ndarray) -> dict[str, Any]:
     return out
 
 
+OUTAGE_PERIOD = 0.05
+"""Period the outages' start instants are folded on [s] (`attribute`'s ``outages.phase``)."""
+OUTAGE_BINS = 20
+
+
+def _time_phase(t: np.ndarray, period: float = OUTAGE_PERIOD, bins: int = OUTAGE_BINS) -> dict[str, float]:
+    """Fold instants ``t`` [s] on ``period``: the busiest of ``bins`` bins, its start [ms] and share."""
+    if not t.size:
+        return {"period_ms": period * 1e3, "bin_ms": 0.0, "share": 0.0, "uniform": 1.0 / bins}
+    k = np.minimum((np.mod(t, period) / period * bins).astype(np.int64), bins - 1)
+    counts = np.bincount(k, minlength=bins)
+    top = int(counts.argmax())
+    return {"period_ms": period * 1e3, "bin_ms": top * period / bins * 1e3,
+            "share": float(counts[top] / t.size), "uniform": 1.0 / bins}
+
+
 def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """First index and length of each run of consecutive True in ``mask``."""
     d = np.diff(np.r_[0, mask.astype(np.int8), 0])
@@ -136,9 +156,10 @@ def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresho
         ``answer_us`` (the controller's take-to-send wall and CPU time, of all answers and of the
         compute-late ones), ``phase`` (the compute-late cycles folded on the counter, see the
         module docstring: per period in cycles, the top residue, its share and ``1 / period``),
-        ``outages`` (runs of three or more consecutive ``state_late``
-        cycles: count, cycles, longest) and, with ``steal``, ``steal`` (stolen ms on each CPU, the
-        share of bad cycles of each cause near a tick, and the base rate).
+        ``outages`` (runs of three or more consecutive ``state_late`` cycles: count, cycles,
+        longest, and ``phase``: their first states' publication instants folded on 50 ms, the
+        busiest 2.5 ms bin's start and share) and, with ``steal``, ``steal`` (stolen ms on each
+        CPU, the share of bad cycles of each cause near a tick, and the base rate).
 
     Raises:
         PhriError: Empty logs.
@@ -197,7 +218,8 @@ def attribute(driver: np.ndarray, controller: np.ndarray, *, thresholds: Thresho
     starts, runs = _runs(state)
     outage = runs >= 3
     out["outages"] = {"count": int(outage.sum()), "cycles": int(runs[outage].sum()),
-                      "longest": int(runs.max()) if runs.size else 0}
+                      "longest": int(runs.max()) if runs.size else 0,
+                      "phase": _time_phase(t_pub[starts[outage]])}
     if steal is not None and steal.shape[0] >= 2:
         d_col, c_col = steal_cols
         near_d = _near_ticks(t_pub, steal, d_col, th.steal_window)

@@ -144,7 +144,9 @@ def test_attribution_against_a_run_with_known_causes() -> None:
     # nothing from the controller after it to compare with
     assert r["by_cause"] == {"robot_side": 3, "state_late": 6 + 2, "compute_late": 4 + 2, "unknown": 1}
     assert r["bad"] == 18 and r["cycles"] == n and r["bad_fraction"] == pytest.approx(18 / n)
+    ph = r["outages"].pop("phase")
     assert r["outages"] == {"count": 1, "cycles": 6, "longest": 6}
+    assert ph["share"] == 1.0 and ph["period_ms"] == 50.0 and ph["uniform"] == 0.05
     # 50, 52 and 250 worked 590 µs; 51 and the edge ones 70, 71 were off their CPU for 290-450 µs
     assert r["compute_late_split"] == {"preempted": 3, "on_cpu": 3}
     split = r["latency_split_us"]
@@ -175,6 +177,18 @@ def test_attribution_folds_compute_late_cycles_on_the_counter() -> None:
         assert ph[str(p)]["share"] == pytest.approx(max(counts) / late.size)
         assert ph[str(p)]["residue"] == counts.index(max(counts))
     assert ph["4"]["share"] < 0.6 * ph["10"]["share"]  # every other residue of 4 (10 = 2 mod 4)
+
+
+def test_attribution_folds_outages_on_50_ms() -> None:
+    """Outages starting at 12, 62 and 112 ms past a multiple of 50 ms (phase 12 ms: the bin from
+    10 ms) and one at phase 30 ms: the busiest bin is 10-12.5 ms with three of four."""
+    n = 1000
+    state = {k + j for k in (112, 162, 212, 330) for j in range(3)}  # states published at 10 s + k ms
+    drv, ctl = _build(n, robot=set(), state=state, compute=set(), skipped=set(), silent=set())
+    r = attribute(drv, ctl)
+    assert r["outages"]["count"] == 4
+    assert r["outages"]["phase"] == {"period_ms": 50.0, "bin_ms": pytest.approx(10.0), "share": 0.75,
+                                     "uniform": 0.05}
 
 
 def test_attribution_with_steal_ticks_against_a_brute_force_count() -> None:
