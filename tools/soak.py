@@ -202,8 +202,11 @@ class Proc:
         return p.returncode
 
 
-def rss_growth(samples: list[tuple[float, int]], t_warm: float) -> dict[str, Any]:
-    """RSS at the first sample at or after ``t_warm`` [s] against the last sample, in kB and %."""
+def rss_growth(samples: list[tuple[float, int]], t_warm: float, t_end: float = math.inf) -> dict[str, Any]:
+    """RSS at the first sample at or after ``t_warm`` [s] against the last one at or before
+    ``t_end`` [s] (the end of commanding: not the processes' wind-down, where they write their
+    logs), in kB and %; the peak over the samples up to ``t_end``."""
+    samples = [s for s in samples if s[0] <= t_end] or samples[:1]
     if not samples:
         return {"warm_kb": None, "end_kb": None, "growth_pct": None, "peak_kb": None}
     warm = next((kb for t, kb in samples if t >= t_warm), samples[-1][1])
@@ -321,7 +324,7 @@ def run(cell_src: Path, out: Path, duration: float, push_period: float | None, *
         if steal is not None:
             report["drivers"][r]["attribution"] = _attribute(out, r, data, cpus, steal)
     for p in procs:
-        report["rss"][p.name] = rss_growth(p.rss, t_warm)
+        report["rss"][p.name] = rss_growth(p.rss, t_warm, duration)
     rrd = out / "cell.rrd"
     report["recording_bytes"] = rrd.stat().st_size if rrd.exists() else 0
     growths = [g["growth_pct"] for g in report["rss"].values() if g["growth_pct"] is not None]

@@ -90,9 +90,15 @@ class CycleLog:
         return out
 
     def save(self, path: Path) -> None:
-        """Write the rows to ``path`` (``.npy``, structured)."""
+        """Write the rows to ``path`` (``.npy``, structured).
+
+        The rows are written from the table itself, seen as records (no copy: a process that
+        saves its log on exit does not grow by the log's size).
+        """
         path.parent.mkdir(parents=True, exist_ok=True)
-        np.save(path, self.table(), allow_pickle=False)
+        dtype = np.dtype([(f, "<f8") for f in self.fields])
+        records = self._rows[: self.rows].view(dtype).reshape(-1)
+        np.save(path, records, allow_pickle=False)
         if self.dropped:
             log.warning("cycle log %s: %d rows kept, %d cycles beyond the capacity dropped", path, self.rows,
                         self.dropped)

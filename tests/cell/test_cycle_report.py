@@ -33,6 +33,7 @@ def test_cycle_log_round_trip_capacity_and_last_row(tmp_path: Path, caplog: pyte
     path = tmp_path / "c.npy"
     clog.save(path)
     t = load(path, ("a", "b", "c"))
+    np.testing.assert_array_equal(t, clog.table())  # written from the table itself, as the copy
     assert t.dtype.names == ("a", "b", "c")
     np.testing.assert_array_equal(t["a"], [1.0, 4.0, 7.0])
     np.testing.assert_array_equal(t["b"], [2.0, 5.0, 8.0])

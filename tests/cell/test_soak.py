@@ -54,6 +54,17 @@ def test_prepared_cell_is_valid_and_on_fresh_loopback_ports(tmp_path: Path) -> N
     assert data["timing"]["mode"] == "realtime"
 
 
+def test_rss_growth_ends_with_commanding_not_with_the_wind_down() -> None:
+    """A process that copies its cycle log on exit grows after commanding ended: not counted."""
+    soak = _soak()
+    samples = [(0.0, 1000), (30.0, 1100), (60.0, 1200), (300.0, 1210), (600.0, 1212), (601.0, 1800)]
+    g = soak.rss_growth(samples, 60.0, 600.0)
+    assert g == {"warm_kb": 1200, "end_kb": 1212, "growth_pct": pytest.approx(1.0), "peak_kb": 1212}
+    everything = soak.rss_growth(samples, 60.0)
+    assert everything["end_kb"] == 1800 and everything["peak_kb"] == 1800
+    assert soak.rss_growth([], 60.0, 600.0)["growth_pct"] is None
+
+
 @pytest.mark.long
 def test_soak_60s(tmp_path: Path) -> None:
     """60 s of the default cell under repeated pushes: issue 8's soak bounds."""
