@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from service.nodes.cycle_report import fold, phase_bins
 from service.nodes.host_tuning import HostSettings
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -86,17 +87,14 @@ PHASE_BINS = 20
 
 
 def gap_phase(start_s: np.ndarray, gaps_us: np.ndarray, period: float) -> dict[str, float]:
-    """Fold the gaps' start times on ``period`` [s]: the busiest of `PHASE_BINS` bins.
+    """Fold the gaps' start times on ``period`` [s]: the busiest of `PHASE_BINS` bins by lost time.
 
     Returns the bin's start within the period [µs], its share of the lost time and of the gaps.
     """
-    if not gaps_us.size:
-        return {"bin_us": 0.0, "time_share": 0.0, "count_share": 0.0}
-    phase = np.minimum((np.mod(start_s, period) / period * PHASE_BINS).astype(np.int64), PHASE_BINS - 1)
-    lost = np.bincount(phase, weights=gaps_us, minlength=PHASE_BINS)
-    top = int(lost.argmax())
-    return {"bin_us": top * period / PHASE_BINS * 1e6, "time_share": float(lost[top] / lost.sum()),
-            "count_share": float(np.mean(phase == top))}
+    top, time_share = fold(start_s, period, PHASE_BINS, weights=gaps_us)
+    k = phase_bins(start_s, period, PHASE_BINS)
+    return {"bin_us": top * period / PHASE_BINS * 1e6, "time_share": time_share,
+            "count_share": float(np.mean(k == top)) if k.size else 0.0}
 
 
 def gap_stats(gaps: np.ndarray, busy_s: float) -> dict[str, Any]:

@@ -349,12 +349,9 @@ class ObstacleConstraint(ShapedConstraint):
         """Every pair row from the source's table at once (fresh data; `_row`'s formulas).
 
         Touching points go through `_row`; rows without a point are missing. Returns False
-        (nothing written) when the snapshot keeps no stacked frame arrays; `_update` then takes
-        the per-row path.
+        (nothing written) when a row's frame is not in the snapshot's stacked frame arrays;
+        `_update` then takes the per-row path.
         """
-        jac, motion = snap.frame_jacobians, snap.frame_motion
-        if jac is None or motion is None:
-            return False
         if row_frames is not self._row_frames or snap is not self._snap_seen:
             index = {f: k for k, f in enumerate(self._frames)}
             self._fi[:] = [index[f] for f in row_frames]
@@ -376,8 +373,8 @@ class ObstacleConstraint(ShapedConstraint):
         m = self.pair_rows
         dist, p_rob, p_obs, v_obs = rows[:, 1], rows[:, 3:6], rows[:, 6:9], rows[:, 9:12]
         np.concatenate(self._p_views, out=self._Fp_flat)
-        Jrows = np.take(jac, self._bi, axis=0, out=self._Jrows)
-        mot = np.take(motion, self._bi, axis=0, out=self._mot)
+        Jrows = np.take(snap.frame_jacobians, self._bi, axis=0, out=self._Jrows)
+        mot = np.take(snap.frame_motion, self._bi, axis=0, out=self._mot)
         B, w6 = self._B, self._W6
         u, r, w = B[:, 0], B[:, 2], B[:, 3]
         diff = p_obs - p_rob

@@ -63,10 +63,9 @@ class ModelSnapshot:
         nle: ``ν + g`` [Nm], shape (nv,) (the model's own sum, so ``M q̈ + nle`` is one addition).
         frames: Frame name -> `FrameState` for every frame the model was asked to track.
         frame_jacobians: Every tracked frame's ``J`` stacked, shape (blocks, 6, nv): frame ``f``
-            is ``frame_jacobians[f.block]`` (None: the owner keeps no stack). Frames that
-            coincide share a block.
+            is ``frame_jacobians[f.block]``. Frames that coincide share a block.
         frame_motion: Every tracked frame's twist and ``J̇ q̇`` stacked, shape (blocks, 12):
-            ``[v; dJdq]`` of frame ``f`` is ``frame_motion[f.block]`` (None: no stack).
+            ``[v; dJdq]`` of frame ``f`` is ``frame_motion[f.block]``.
     """
 
     __slots__ = (
@@ -86,8 +85,8 @@ class ModelSnapshot:
         g: FloatArray,
         frames: dict[str, FrameState],
         nle: FloatArray,
-        frame_jacobians: FloatArray | None = None,
-        frame_motion: FloatArray | None = None,
+        frame_jacobians: FloatArray,
+        frame_motion: FloatArray,
     ) -> None:
         """Wrap the owner's buffers; ``L`` and ``nu`` are the buffers ``L`` and ``ν`` are written to.
 
@@ -107,8 +106,8 @@ class ModelSnapshot:
         self.g = _readonly(g)
         self.nle = _readonly(nle)
         self.frames = frames
-        self.frame_jacobians = None if frame_jacobians is None else _readonly(frame_jacobians)
-        self.frame_motion = None if frame_motion is None else _readonly(frame_motion)
+        self.frame_jacobians = _readonly(frame_jacobians)
+        self.frame_motion = _readonly(frame_motion)
 
     @property
     def L(self) -> FloatArray:

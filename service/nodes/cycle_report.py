@@ -101,34 +101,52 @@ def _near_ticks(t: np.ndarray, steal: np.ndarray, col: int, half: float) -> np.n
 
 PHASE_PERIODS = (4, 10, 20)
 """Periods [cycles] the compute-late cycles are folded on (`attribute`'s ``phase``)."""
-
-
-def _phase(seq: np.ndarray) -> dict[str, Any]:
-    """The most common residue of ``seq`` (cycle counters) for each of `PHASE_PERIODS`."""
-    out: dict[str, Any] = {}
-    s = seq[np.isfinite(seq)].astype(np.int64)
-    for p in PHASE_PERIODS:
-        counts = np.bincount(s % p, minlength=p) if s.size else np.zeros(p, dtype=np.int64)
-        top = int(counts.argmax())
-        out[str(p)] = {"residue": top, "share": float(counts[top] / s.size) if s.size else 0.0,
-                       "uniform": 1.0 / p}
-    return out
-
-
 OUTAGE_PERIOD = 0.05
 """Period the outages' start instants are folded on [s] (`attribute`'s ``outages.phase``)."""
 OUTAGE_BINS = 20
 
 
+def phase_bins(t: np.ndarray, period: float, bins: int) -> np.ndarray:
+    """The bin of each value of ``t`` when ``period`` is cut into ``bins`` equal bins."""
+    k: np.ndarray = np.minimum((np.mod(t, period) / period * bins).astype(np.int64), bins - 1)
+    return k
+
+
+def fold(t: np.ndarray, period: float, bins: int, weights: np.ndarray | None = None) -> tuple[int, float]:
+    """Fold values ``t`` on ``period`` into ``bins`` equal bins: the busiest bin and its share.
+
+    Args:
+        t: Instants [s], or counters (with ``bins == period``, a bin is a residue).
+        period: Fold period, in the unit of ``t``.
+        bins: Bins per period.
+        weights: Weight of each value (default 1 each); the share is of the total weight.
+
+    Returns:
+        The busiest bin's index and its share (0.0 with nothing to fold).
+    """
+    if not t.size:
+        return 0, 0.0
+    counts = np.bincount(phase_bins(t, period, bins), weights=weights, minlength=bins)
+    top = int(counts.argmax())
+    total = float(counts.sum())
+    return top, float(counts[top]) / total if total > 0.0 else 0.0
+
+
+def _phase(seq: np.ndarray) -> dict[str, Any]:
+    """The most common residue of ``seq`` (cycle counters) for each of `PHASE_PERIODS`."""
+    s = seq[np.isfinite(seq)]
+    out: dict[str, Any] = {}
+    for p in PHASE_PERIODS:
+        top, share = fold(s, p, p)
+        out[str(p)] = {"residue": top, "share": share, "uniform": 1.0 / p}
+    return out
+
+
 def _time_phase(t: np.ndarray, period: float = OUTAGE_PERIOD, bins: int = OUTAGE_BINS) -> dict[str, float]:
     """Fold instants ``t`` [s] on ``period``: the busiest of ``bins`` bins, its start [ms] and share."""
-    if not t.size:
-        return {"period_ms": period * 1e3, "bin_ms": 0.0, "share": 0.0, "uniform": 1.0 / bins}
-    k = np.minimum((np.mod(t, period) / period * bins).astype(np.int64), bins - 1)
-    counts = np.bincount(k, minlength=bins)
-    top = int(counts.argmax())
-    return {"period_ms": period * 1e3, "bin_ms": top * period / bins * 1e3,
-            "share": float(counts[top] / t.size), "uniform": 1.0 / bins}
+    top, share = fold(t, period, bins)
+    return {"period_ms": period * 1e3, "bin_ms": top * period / bins * 1e3, "share": share,
+            "uniform": 1.0 / bins}
 
 
 def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -76,7 +76,6 @@ def test_stacked_frame_arrays_hold_every_tracked_frame(
     model.track_frame(name)
     model.update(q1, dq1)
     jac, motion = snap.frame_jacobians, snap.frame_motion
-    assert jac is not None and motion is not None
     fresh = RobotModel(cfg, frames=tuple(snap.frames)).update(q1, dq1)
     for key in snap.frames:
         f = snap.frame(key)
