@@ -57,6 +57,7 @@ import numpy as np
 import yaml
 
 from drivers.mujoco_fri.config import QualityConfig
+from service.bus.ports import free_port
 from service.config.cell import TimingConfig
 from service.nodes.cycle_report import Thresholds, attribute_logs
 from service.nodes.host_steal import StealSampler
@@ -70,10 +71,6 @@ SPIN = 0.001
 LEAD = 0.00015  # timing.spin_lead of the ``split-lead`` placements [s]
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def pin(cpu: int | None, rt: int | None = None) -> None:

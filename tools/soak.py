@@ -34,7 +34,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -44,6 +43,7 @@ from typing import IO, Any
 
 import yaml
 
+from service.bus.ports import free_port
 from service.nodes.cycle_report import attribute_logs
 from service.nodes.host_steal import StealSampler
 from service.nodes.host_tuning import HostSettings
@@ -57,14 +57,10 @@ BOUNDS = {"session_drops": 0, "late_fraction": 1e-3, "rss_growth_pct": 5.0}
 STOP_ORDER = ("controller", "geometry", "driver", "monitor")
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _loopback(endpoints: list[str]) -> list[str]:
-    return [f"tcp/127.0.0.1:{_free_port()}" for _ in endpoints]
+    return [f"tcp/127.0.0.1:{free_port()}" for _ in endpoints]
 
 
 def repeat_wrenches(wrenches: list[dict[str, Any]], period: float, duration: float) -> list[dict[str, Any]]:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -15,16 +14,13 @@ from typing import Any
 
 import yaml
 
+from service.bus.ports import free_port
+
 HERE = Path(__file__).resolve().parent
 DATA = HERE / "data"
 POSTURE = DATA / "posture.yaml"
 
 
-def free_port() -> int:
-    """An ephemeral TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def write_cell(folder: Path, *, scenario: Path = POSTURE, mode: str = "lockstep", monitor: bool = False,
