@@ -10,6 +10,11 @@ two Python processes paced at 1 kHz with a 450-byte message (``--floors``): ``ud
 interpreter loop turns calibrated hot: a cell whose controller computes that long and whose
 software adds nothing else; a CPU taken away during the work delays the answer as it would a
 controller's step, so its ``over_500us`` is the late-reply fraction the host alone allows),
+``udp_fri`` / ``udp_fri_work`` (the driver's realtime loop over raw UDP, without and with that
+work: states sent on the wall clock whether or not the last was answered, each reply awaited
+until the reply window, every cycle graded as the robot grades a controller
+(`drivers.mujoco_fri.link_session`), so its ``fri`` block holds the late and missed fractions and
+the session drops the host alone causes),
 ``bare`` (bare Zenoh: the pong blocks in a FIFO channel's ``recv``), ``bare_cb`` (bare Zenoh:
 the pong answers in the subscriber callback) and ``zenoh`` (the project's bus layer: sessions
 from `BusConfig`, the pong answering in the callback as the controller does, the ping waiting
@@ -44,6 +49,7 @@ import argparse
 import json
 import math
 import os
+import select
 import socket
 import subprocess
 import sys
@@ -57,6 +63,7 @@ import numpy as np
 import yaml
 
 from drivers.mujoco_fri.config import QualityConfig
+from drivers.mujoco_fri.link_session import LinkSession
 from service.bus.ports import free_port
 from service.config.cell import TimingConfig
 from service.nodes.cycle_report import Thresholds, attribute_logs
@@ -69,6 +76,7 @@ PAYLOAD = 450  # bytes, about a 7-joint monitoring message
 RT_PRIORITY = 10
 SPIN = 0.001
 LEAD = 0.00015  # timing.spin_lead of the ``split-lead`` placements [s]
+_RESYNC = 5  # periods behind the clock after which the driver (and the udp_fri ping) re-synchronise
 
 
 
@@ -190,6 +198,68 @@ def _udp_ping(port: int, cpu: int | None, rt: int | None, seconds: float, out: s
         lat.append((time.perf_counter() - t0) * 1e6)
     s.sendto(b"quit", ("127.0.0.1", port))
     np.save(out, np.array(lat[100:]))
+
+
+def _fri_ping(port: int, cpu: int | None, rt: int | None, seconds: float, out: str) -> None:
+    """The ``udp_fri`` floor's robot: the driver's realtime loop over raw UDP, graded as the robot.
+
+    Cycle k is sent at ``t0 + k·dt`` (wall clock, re-synchronised after an overrun of more than
+    `_RESYNC` periods, as the driver); its reply is awaited until ``reply_window·dt`` after the
+    send; replies to earlier states are stale. `LinkSession` grades every cycle with the driver's
+    `QualityConfig`. Saves the latencies (NaN: no reply in time) and ``<out>.json``, the grading.
+    """
+    pin(cpu, rt)
+    dt = 1e-3
+    window = TimingConfig().reply_window * dt
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.connect(("127.0.0.1", port))
+    s.settimeout(0.05)
+    payload = bytearray(PAYLOAD)
+    for _ in range(200):  # wait for the pong
+        try:
+            s.send(payload)
+            s.recv(2048)
+            break
+        except (TimeoutError, ConnectionRefusedError):
+            time.sleep(0.05)
+    s.setblocking(False)
+    link = LinkSession(QualityConfig(), dt)
+    n = round(seconds / dt)
+    lat = np.full(n, np.nan)
+    resyncs = 0
+    tick = time.perf_counter()
+    for k in range(n):
+        seq = k + 1
+        payload[:8] = seq.to_bytes(8, "little")
+        t_pub = time.perf_counter()
+        s.send(payload)
+        deadline = t_pub + window
+        got: float | None = None
+        stale = False
+        while got is None:
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0 or not select.select([s], [], [], remaining)[0]:
+                break
+            while True:
+                try:
+                    data = s.recv(2048)
+                except BlockingIOError:
+                    break
+                if int.from_bytes(data[:8], "little") == seq:
+                    got = time.perf_counter() - t_pub
+                    lat[k] = got * 1e6
+                else:
+                    stale = True
+        link.cycle(got, stale)
+        tick += dt
+        now = time.perf_counter()
+        if now > tick + _RESYNC * dt:
+            resyncs += 1
+            tick = now
+        _pace(tick)
+    s.send(b"quit")
+    np.save(out, lat)
+    Path(out + ".json").write_text(json.dumps({**link.summary(), "resyncs": resyncs}))
 
 
 def _bare_config(listen: str | None, connect: str | None) -> Any:
@@ -345,13 +415,14 @@ def _zenoh_ping(port: int, cpu: int | None, rt: int | None, spin: float, seconds
     np.save(out, np.array(lat[100:]))
 
 
-FLOORS = ("udp", "udp_work", "bare", "bare_cb", "zenoh")
-"""Floors: raw UDP; raw UDP with work before each answer; bare Zenoh (pong blocked in recv); bare
+FLOORS = ("udp", "udp_work", "udp_fri", "udp_fri_work", "bare", "bare_cb", "zenoh")
+"""Floors: raw UDP; raw UDP with work before each answer; the driver's loop over raw UDP graded as
+the robot grades a controller, without and with the work; bare Zenoh (pong blocked in recv); bare
 Zenoh answering in the callback; the project's bus layer."""
 
 
 def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, rt: int | None,
-              seconds: float, tmp: Path, lowlatency: bool = False, work_us: float = 0.0) -> dict[str, float]:
+              seconds: float, tmp: Path, lowlatency: bool = False, work_us: float = 0.0) -> dict[str, Any]:
     port = free_port()
     out = tmp / f"floor_{kind}.npy"
     me = [sys.executable, str(Path(__file__).resolve()), "_child"]
@@ -363,6 +434,10 @@ def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, 
         srv = subprocess.Popen(child("udp_pong", port=port, cpu=ctl_cpu, rt=rt,
                                      work_us=work_us if kind == "udp_work" else 0.0))
         cli = child("udp_ping", port=port, cpu=drv_cpu, rt=rt, seconds=seconds, out=str(out))
+    elif kind in ("udp_fri", "udp_fri_work"):
+        srv = subprocess.Popen(child("udp_pong", port=port, cpu=ctl_cpu, rt=rt,
+                                     work_us=work_us if kind == "udp_fri_work" else 0.0))
+        cli = child("fri_ping", port=port, cpu=drv_cpu, rt=rt, seconds=seconds, out=str(out))
     elif kind in ("bare", "bare_cb"):
         srv = subprocess.Popen(child("bare_pong", port=port, cpu=ctl_cpu, rt=rt, callback=kind == "bare_cb"))
         cli = child("bare_ping", port=port, cpu=drv_cpu, rt=rt, seconds=seconds, out=str(out))
@@ -378,7 +453,12 @@ def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, 
         if srv.poll() is None:
             srv.kill()
             srv.wait()
-    return stats_us(np.load(out))
+    lat = np.load(out)
+    res: dict[str, Any] = stats_us(lat[np.isfinite(lat)])
+    graded = Path(str(out) + ".json")
+    if graded.is_file():  # udp_fri: the robot's grading of every cycle
+        res["fri"] = json.loads(graded.read_text())
+    return res
 
 
 # ---------------------------------------------------------------------- the cell
@@ -514,8 +594,9 @@ def realtime_result(st: dict[str, Any]) -> dict[str, Any]:
 def main() -> int:
     if len(sys.argv) == 4 and sys.argv[1] == "_child":
         children: dict[str, Callable[..., None]] = {
-                    "udp_pong": _udp_pong, "udp_ping": _udp_ping, "zenoh_pong": _zenoh_pong,
-                    "zenoh_ping": _zenoh_ping, "bare_pong": _bare_pong, "bare_ping": _bare_ping}
+                    "udp_pong": _udp_pong, "udp_ping": _udp_ping, "fri_ping": _fri_ping,
+                    "zenoh_pong": _zenoh_pong, "zenoh_ping": _zenoh_ping, "bare_pong": _bare_pong,
+                    "bare_ping": _bare_ping}
         children[sys.argv[2]](**json.loads(sys.argv[3]))
         return 0
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -42,5 +42,5 @@ def test_a_port_the_kernel_repeats_is_not_handed_out_again(monkeypatch):
     monkeypatch.setattr(ports, "_HANDED_OUT", set())
     monkeypatch.setattr(ports.socket, "socket", _SamePort)
     assert free_port() == 40001
-    with pytest.raises(BusError, match="no new free TCP port on 127.0.0.1"):
+    with pytest.raises(BusError, match=r"no new free TCP port on 127\.0\.0\.1"):
         free_port()
