@@ -235,7 +235,7 @@ def _fri_ping(port: int, cpu: int | None, rt: int | None, seconds: float, out: s
         s.send(payload)
         deadline = t_pub + window
         got: float | None = None
-        stale = False
+        stale = 0
         while got is None:
             remaining = deadline - time.perf_counter()
             if remaining <= 0 or not select.select([s], [], [], remaining)[0]:
@@ -249,7 +249,7 @@ def _fri_ping(port: int, cpu: int | None, rt: int | None, seconds: float, out: s
                     got = time.perf_counter() - t_pub
                     lat[k] = got * 1e6
                 else:
-                    stale = True
+                    stale += 1
         link.cycle(got, stale)
         tick += dt
         now = time.perf_counter()

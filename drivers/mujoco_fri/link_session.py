@@ -18,8 +18,8 @@ from drivers.mujoco_fri.session import FriSession, ReplyGrade
 class LinkSession:
     """An FRI session over a bare link that re-enters commanding as soon as the robot allows.
 
-    Every cycle takes the latency of the reply to that cycle's state (or none) and whether a
-    reply to an earlier state arrived instead. The session connects at once, requests commanding
+    Every cycle takes the latency of the reply to that cycle's state (or none) and how many
+    replies to earlier states arrived in it. The session connects at once, requests commanding
     whenever it is MONITORING_READY (as the driver's ``auto_command`` does after a stop) and
     counts the commanding sessions that ended.
 
@@ -29,8 +29,8 @@ class LinkSession:
 
     Attributes:
         cycles: Cycles graded.
-        late: Cycles graded LATE (a reply later than ``cfg.late_fraction · dt``, or only a reply
-            to an earlier state).
+        late: Late replies, counted as the robot counts them: a reply later than
+            ``cfg.late_fraction · dt`` and every reply to an earlier state.
         missed: Cycles without any reply.
         stale: Replies to an earlier state.
         drops: Commanding sessions that ended (each a STOP1 of the robot).
@@ -50,27 +50,28 @@ class LinkSession:
         """The session's state after the last cycle."""
         return self._session.state
 
-    def cycle(self, latency: float | None, stale: bool = False) -> None:
+    def cycle(self, latency: float | None, stale: int = 0) -> None:
         """Grade one send cycle and advance the session.
 
         Args:
             latency: Time from the state's send to its reply's arrival [s], None if no reply
                 to this state arrived within the cycle.
-            stale: A reply to an earlier state arrived in this cycle.
+            stale: Replies to earlier states that arrived in this cycle.
         """
-        if stale:
-            self.stale += 1
+        self.stale += stale
+        self.late += stale
         if latency is not None and latency <= self._late_after:
             grade = ReplyGrade.OK
         elif latency is not None or stale:
             grade = ReplyGrade.LATE
-            self.late += 1
+            if latency is not None:
+                self.late += 1
         else:
             grade = ReplyGrade.MISSED
             self.missed += 1
         self.cycles += 1
         s = self._session
-        res = s.end_cycle(grade, latency is not None or stale, wait_ok=True)
+        res = s.end_cycle(grade, latency is not None or stale > 0, wait_ok=True)
         if res.ended_commanding:
             self.drops += 1
             if len(self.reasons) < 100:

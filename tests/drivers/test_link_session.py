@@ -62,10 +62,18 @@ def test_late_is_judged_against_half_the_period_and_six_in_a_window_drop():
     assert "quality" in s.reasons[0]
 
 
-def test_a_stale_reply_only_is_late_not_missed():
+def test_stale_replies_count_late_as_the_robot_counts_them_and_grade_the_cycle_late_not_missed():
     s = commanding()
-    s.cycle(None, stale=True)
-    assert (s.late, s.missed, s.stale) == (1, 0, 1)
+    s.cycle(None, stale=2)
+    assert (s.late, s.missed, s.stale) == (2, 0, 2)
+    s.cycle(ON_TIME, stale=1)  # on time beside a stale one: the cycle is OK, the stale reply late
+    assert (s.late, s.missed, s.stale) == (3, 0, 3)
+    for _ in range(3):
+        s.cycle(None, stale=1)
+    assert s.drops == 0  # four LATE cycles in the window
+    s.cycle(None, stale=1)
+    s.cycle(0.6e-3)
+    assert s.drops == 1 and s.late == 8
 
 
 def test_silence_for_the_idle_timeout_falls_to_idle_and_the_link_reconnects():
