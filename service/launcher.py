@@ -101,6 +101,10 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------- phri up
 
 
+_DUMP_WAIT = 0.5
+"""Seconds a child that did not stop gets to write its stacks (SIGUSR1) before SIGKILL."""
+
+
 @dataclass
 class Child:
     """One child process of the launcher."""
@@ -125,7 +129,8 @@ class Launcher:
         duration: Run length [s] after the first commanding cycle (default: the cell's).
         monitor: Start the monitor (default: the cell's ``monitor.enabled``).
         max_restarts: Restarts allowed per child before the launcher gives up.
-        stop_timeout: Seconds a child gets to stop after SIGTERM before SIGKILL.
+        stop_timeout: Seconds a child gets to stop after SIGTERM before SIGKILL (SIGUSR1 first:
+            its threads' stacks go to its log).
         security: ``on`` / ``off``: pass ``--secure`` / ``--insecure`` to every child (None: the
             children follow the cell's ``security.mode``).
     """
@@ -238,8 +243,11 @@ class Launcher:
         try:
             return p.wait(timeout=self.stop_timeout)
         except subprocess.TimeoutExpired:
-            log.error("%s did not stop within %.1f s: killed", c.name, self.stop_timeout)
+            log.error("%s did not stop within %.1f s: killed (its threads' Python stacks are at the "
+                      "end of its log)", c.name, self.stop_timeout)
             with contextlib.suppress(ProcessLookupError):
+                p.send_signal(signal.SIGUSR1)  # a cell process writes its stacks (`StopFlag`)
+                time.sleep(_DUMP_WAIT)
                 os.killpg(p.pid, signal.SIGKILL)
             return p.wait(timeout=self.stop_timeout)
 

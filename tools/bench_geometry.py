@@ -173,10 +173,14 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
                 try:
                     p.wait(timeout=20)
                 except subprocess.TimeoutExpired:
+                    p.send_signal(signal.SIGUSR1)  # its threads' stacks into its log, then kill it
+                    time.sleep(0.5)
                     p.kill()
+                    p.wait()
         if not (folder / "geo_us.npy").exists():
             logs = [folder / f"{name}.log" for name in ("geometry", "r1.driver", "r1.controller")]
-            tails = {f.stem: f.read_text(errors="replace")[-1500:] for f in logs if f.exists()}
+            tails = {f.stem: f.read_text(errors="replace")[-4000 if f.stem == "geometry" else -1500:]
+                     for f in logs if f.exists()}
             raise SystemExit(f"cell {mode}: the geometry process wrote no compute log (exit codes "
                              f"{[p.returncode for p in procs]}); log tails: {json.dumps(tails, indent=1)}")
         us = np.load(folder / "geo_us.npy")

@@ -20,7 +20,12 @@ Measured (``soak.json`` and ``soak.txt`` in ``--out``):
 - RSS per process (``/proc/<pid>/status``) sampled every second: the value once the run is
   warm (``min(60 s, duration / 5)`` after the first commanding cycle; "first minute") against the
   last sample, as growth in percent;
-- recording size (the monitor's ``.rrd``).
+- recording size (the monitor's ``.rrd``);
+- with ``--floor SECONDS``, after the cell: the host's floor on the first robot's CPUs and
+  priority, the driver's loop over raw UDP against a pong that works ``--floor-work`` µs per
+  answer, every cycle graded as the robot grades a controller (`tools/bench_cell.py`'s
+  ``udp_fri_work``): the late and missed fractions and session drops of a cell whose software
+  adds nothing.
 
 The must-show bounds of issue 8 (10 min: no session drop, <= 0.1 % late replies, RSS growth <= 5 %)
 are checked and printed; the exit code is 0 when they hold, 1 otherwise.
@@ -42,6 +47,9 @@ from pathlib import Path
 from typing import IO, Any
 
 import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_cell import run_floor
 
 from service.bus.ports import free_port
 from service.nodes.cycle_report import attribute_logs
@@ -221,7 +229,7 @@ def _read_json(path: Path) -> dict[str, Any]:
 
 def run(cell_src: Path, out: Path, duration: float, push_period: float | None, *, sample_s: float = 1.0,
         start_timeout: float = 120.0, rt_priority: int | None = None,
-        cycle_logs: bool = False) -> dict[str, Any]:
+        cycle_logs: bool = False, floor_s: float = 0.0, floor_work_us: float = 150.0) -> dict[str, Any]:
     """Run the soak and return its report (also written to ``out/soak.json`` and ``soak.txt``).
 
     Args:
@@ -236,6 +244,8 @@ def run(cell_src: Path, out: Path, duration: float, push_period: float | None, *
         cycle_logs: Log every cycle in each driver and controller, sample the host's steal
             time, and attribute every bad cycle (``attribution`` per robot in the report;
             `service.nodes.cycle_report`).
+        floor_s: Seconds of the host's floor after the cell (0: none).
+        floor_work_us: The floor pong's work per answer [µs].
     """
     cell, info = prepare(cell_src, out, duration, push_period, rt_priority)
     info["rt_priority"] = rt_priority
@@ -321,6 +331,8 @@ def run(cell_src: Path, out: Path, duration: float, push_period: float | None, *
             report["drivers"][r]["attribution"] = _attribute(out, r, data, cpus, steal)
     for p in procs:
         report["rss"][p.name] = rss_growth(p.rss, t_warm, duration)
+    if floor_s > 0:
+        report["floor"] = _floor(data, floor_s, floor_work_us, out)
     rrd = out / "cell.rrd"
     report["recording_bytes"] = rrd.stat().st_size if rrd.exists() else 0
     growths = [g["growth_pct"] for g in report["rss"].values() if g["growth_pct"] is not None]
@@ -339,6 +351,21 @@ def run(cell_src: Path, out: Path, duration: float, push_period: float | None, *
     text = format_report(report)
     (out / "soak.txt").write_text(text, encoding="utf-8")
     return report
+
+
+def _floor(cell: dict[str, Any], seconds: float, work_us: float, out: Path) -> dict[str, Any]:
+    """The ``udp_fri_work`` floor on the first robot's driver and controller CPUs and priority."""
+    entry = cell["robots"][0]
+
+    def placed(role: str) -> tuple[int | None, int | None]:
+        proc = entry.get(role) or {}
+        cpu = proc.get("cpu") or [None]
+        return cpu[0], proc.get("rt_priority")
+
+    (drv_cpu, rt), (ctl_cpu, _) = placed("driver"), placed("controller")
+    res = run_floor("udp_fri_work", drv_cpu, ctl_cpu, 0.0, rt, seconds, out, work_us=work_us)
+    return {"seconds": seconds, "work_us": work_us, "driver_cpu": drv_cpu, "controller_cpu": ctl_cpu,
+            "rt_priority": rt, **res}
 
 
 def _attribute(out: Path, robot: str, cell: dict[str, Any], cpus: list[int],
@@ -394,6 +421,14 @@ def format_report(report: dict[str, Any]) -> str:
             lines.append(f"    {name}: {g['warm_kb'] / 1024:.1f} -> {g['end_kb'] / 1024:.1f} MiB "
                          f"({g['growth_pct']:+.2f} %), peak {g['peak_kb'] / 1024:.1f} MiB")
     lines.append(f"  recording: {s['recording_mb']:.1f} MiB")
+    fl = report.get("floor")
+    if fl:
+        g = fl["fri"]
+        p50, p99 = fl.get("p50", math.nan), fl.get("p99", math.nan)
+        lines.append(f"  host floor ({fl['seconds']:.0f} s, raw UDP, {fl['work_us']:.0f} µs of work per "
+                     f"answer, graded as the robot): late {100 * g['late_fraction']:.4f} %, missed "
+                     f"{100 * g['missed_fraction']:.4f} %, session drops {g['session_drops']}, "
+                     f"round trip p50/p99 {p50:.0f}/{p99:.0f} µs")
     late = s["late_fraction"]
     late_s = "-" if late is None else f"{100 * late:.4f}"
     lines.append(f"  bounds: session drops {s['session_drops']} (<= 0), late {late_s}"
@@ -414,9 +449,14 @@ def main(argv: list[str] | None = None) -> int:
                          "(needs the privilege; for a machine shared with other work)")
     ap.add_argument("--cycle-logs", action="store_true",
                     help="log every cycle, sample the host's steal time and attribute each bad cycle")
+    ap.add_argument("--floor", type=float, default=0.0, metavar="SECONDS",
+                    help="after the cell, this many seconds of the host's floor graded as the robot "
+                         "(raw UDP on the first robot's CPUs)")
+    ap.add_argument("--floor-work", type=float, default=150.0,
+                    help="the floor pong's work per answer [µs]")
     args = ap.parse_args(argv)
     report = run(args.cell, args.out.resolve(), args.duration, args.push_period, rt_priority=args.rt,
-                 cycle_logs=args.cycle_logs)
+                 cycle_logs=args.cycle_logs, floor_s=args.floor, floor_work_us=args.floor_work)
     print(format_report(report), end="")
     print(f"report: {args.out / 'soak.json'}")
     return 0 if report["ok"] else 1

@@ -1,9 +1,10 @@
-"""What every cell process shares: stop on SIGTERM/SIGINT, CPU pinning, timer slack, logging."""
+"""What every cell process shares: stop signals, stack dumps, CPU pinning, timer slack, logging."""
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
+import faulthandler
 import logging
 import os
 import signal
@@ -20,13 +21,16 @@ class StopFlag:
     """Becomes true on SIGTERM or SIGINT (the main loop checks it and stops cleanly).
 
     Installs the handlers on construction (main thread only). A second signal while stopping
-    raises `KeyboardInterrupt` so a stuck shutdown can still be broken.
+    raises `KeyboardInterrupt` so a stuck shutdown can still be broken. SIGUSR1 writes every
+    thread's Python stack to stderr (the process's log) and the process runs on: a process that
+    no longer answers can be looked into (``kill -USR1 <pid>``).
     """
 
     def __init__(self) -> None:
         self.signum: int | None = None
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, self._handle)
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
 
     def _handle(self, signum: int, _frame: FrameType | None) -> None:
         if self.signum is not None:

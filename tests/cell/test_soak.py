@@ -84,3 +84,23 @@ def test_soak_60s(tmp_path: Path) -> None:
     assert s["session_drops"] == 0, s
     assert s["late_fraction"] <= 1e-3, s
     assert s["rss_growth_pct_max"] <= 5.0, report["rss"]
+
+
+def test_host_floor_grades_a_raw_udp_link_as_the_robot(tmp_path: Path) -> None:
+    """The floor after the cell: 2 s of the driver's loop over UDP, each cycle graded."""
+    soak = _soak()
+    cell = {"robots": [{"driver": {}, "controller": {}}]}
+    fl = soak._floor(cell, 2.0, 150.0, tmp_path)
+    g = fl["fri"]
+    assert g["cycles"] == 2000
+    assert 0 < fl["n"] <= g["cycles"] - g["missed_fraction"] * g["cycles"]
+    assert fl["p50"] >= 100.0  # the pong's 150 µs of work is in every round trip
+    assert g["commanding_fraction"] > 0.0 and fl["work_us"] == 150.0
+
+
+def test_host_floor_with_a_pong_slower_than_the_reply_window_never_commands(tmp_path: Path) -> None:
+    soak = _soak()
+    cell = {"robots": [{"driver": {}, "controller": {}}]}
+    g = soak._floor(cell, 1.0, 1200.0, tmp_path)["fri"]
+    assert g["commanding_fraction"] == 0.0 and g["session_drops"] == 0
+    assert g["late_fraction"] + g["missed_fraction"] > 0.9
