@@ -42,6 +42,8 @@ monitor:
   enabled: true
   process:
     listen: [tcp/127.0.0.1:7449]
+    cpu: [0]              # beside the driver: the controller's CPU keeps its caches (60 s soaks on
+                          # the 2-vCPU VM: 1.1-1.3 % late or missed against 2.4-2.5 % unpinned)
   output: auto
   rrd: out/cell/cell.rrd
   rate_hz: 100

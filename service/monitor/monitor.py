@@ -102,7 +102,7 @@ from service.monitor.scene import (
     walls_of,
 )
 from service.nodes.diag import DiagFlags, DiagMessage, decode_diag
-from service.nodes.process import StopFlag
+from service.nodes.process import StopFlag, pin_cpus, set_rt_priority
 from service.tasks.factory import build_task
 from service.tasks.timc import TimcMode, TimcTaskConfig
 
@@ -536,6 +536,8 @@ class MonitorNode:
     def run(self, stop: StopFlag) -> int:
         """Run until stopped; returns the exit code."""
         cfg = self.cell.monitor
+        pin_cpus(cfg.process.cpu)  # before the recording stream and the bus start their threads
+        set_rt_priority(cfg.process.rt_priority)
         self._open_output()
         session = open_session(self.cell.monitor_bus())
         keys = {"state": "fri/state", "diag": "control/diag", "critical_points": "geometry/critical_points"}
@@ -544,6 +546,7 @@ class MonitorNode:
         presence = Presence(session, cell_process(self.cell.name, "monitor"), self.status,
                             heartbeat_period=self.cell.timing.heartbeat_period)
         self.last_flush = time.monotonic()
+        log.info("monitor up: %d robots, output %s", len(self.cell.robots), self.output)
         try:
             while not stop:
                 self._drain()

@@ -50,3 +50,23 @@ def test_each_process_keeps_its_main_thread_and_puts_the_bus_threads_apart(tmp_p
             assert len(on_bus) >= 2, (proc.name, aff)  # Zenoh's runtime threads
             assert all(cpus in (str(main), str(bus)) for cpus in aff.values()), (proc.name, aff)
         assert drv.alive() and ctl.alive()
+
+
+def test_the_monitor_runs_on_its_configured_cpu(tmp_path: Path) -> None:
+    """``monitor.process.cpu`` pins every thread of the monitor (the recording's and the bus's)."""
+    import yaml
+
+    cpu = sorted(os.sched_getaffinity(0))[-1]
+    cell = write_cell(tmp_path, scenario=POSTURE, monitor=True)
+    data = yaml.safe_load(cell.read_text(encoding="utf-8"))
+    data["monitor"]["process"]["cpu"] = [cpu]
+    data["monitor"]["output"] = "rrd"
+    data["monitor"]["rrd"] = str(tmp_path / "m.rrd")
+    cell.write_text(yaml.safe_dump(data), encoding="utf-8")
+    with processes() as start:
+        mon = start("monitor", ["monitor", str(cell)], tmp_path)
+        assert wait_for(lambda: "pinned the process" in mon.log() and "monitor up" in mon.log(), timeout=60), \
+            mon.log()
+        aff = _affinities(mon.pid)
+        assert len(aff) >= 3 and all(cpus == str(cpu) for cpus in aff.values()), aff
+        assert mon.alive()
