@@ -16,6 +16,9 @@ from service.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
+_STDERR_FD = 2
+"""Where SIGUSR1's stack dump goes: the process's standard error (the log of a cell process)."""
+
 
 class StopFlag:
     """Becomes true on SIGTERM or SIGINT (the main loop checks it and stops cleanly).
@@ -30,7 +33,7 @@ class StopFlag:
         self.signum: int | None = None
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, self._handle)
-        faulthandler.register(signal.SIGUSR1, all_threads=True)
+        faulthandler.register(signal.SIGUSR1, file=_STDERR_FD, all_threads=True)  # fd: also in-process
 
     def _handle(self, signum: int, _frame: FrameType | None) -> None:
         if self.signum is not None:
