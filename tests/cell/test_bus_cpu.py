@@ -65,8 +65,8 @@ def test_the_monitor_runs_on_its_configured_cpu(tmp_path: Path) -> None:
     cell.write_text(yaml.safe_dump(data), encoding="utf-8")
     with processes() as start:
         mon = start("monitor", ["monitor", str(cell)], tmp_path)
-        assert wait_for(lambda: "pinned the process" in mon.log() and "monitor up" in mon.log(), timeout=60), \
-            mon.log()
+        up = lambda: "pinned the process" in mon.log() and "monitor up" in mon.log()  # noqa: E731
+        assert wait_for(up, timeout=60), mon.log()
         aff = _affinities(mon.pid)
         assert len(aff) >= 3 and all(cpus == str(cpu) for cpus in aff.values()), aff
         assert mon.alive()
