@@ -102,7 +102,8 @@ _TRUTH_FIXED = struct.Struct("<BBBBI")
 _TRUTH_ARRAYS = 5
 _HOUSEKEEPING = 0.005
 _RESEND = 0.05
-_RESYNC_PERIODS = 5
+RESYNC_PERIODS = 5
+"""Realtime: periods behind the wall clock after which the driver re-synchronises its ticks."""
 
 
 def truth_size(n: int) -> int:
@@ -547,7 +548,7 @@ class DriverNode:
             now = time.perf_counter()
             if now > tick + dt:
                 c.overruns += 1
-                if now > tick + _RESYNC_PERIODS * dt:
+                if now > tick + RESYNC_PERIODS * dt:
                     c.resyncs += 1
                     log.warning("driver loop %.1f ms behind the clock: re-synchronised", (now - tick) * 1e3)
                     tick = now

@@ -64,6 +64,7 @@ import yaml
 
 from drivers.mujoco_fri.config import QualityConfig
 from drivers.mujoco_fri.link_session import LinkSession
+from drivers.mujoco_fri_node import RESYNC_PERIODS
 from service.bus.ports import free_port
 from service.config.cell import TimingConfig
 from service.nodes.cycle_report import Thresholds, attribute_logs
@@ -76,9 +77,6 @@ PAYLOAD = 450  # bytes, about a 7-joint monitoring message
 RT_PRIORITY = 10
 SPIN = 0.001
 LEAD = 0.00015  # timing.spin_lead of the ``split-lead`` placements [s]
-_RESYNC = 5  # periods behind the clock after which the driver (and the udp_fri ping) re-synchronise
-
-
 
 
 def pin(cpu: int | None, rt: int | None = None) -> None:
@@ -204,7 +202,7 @@ def _fri_ping(port: int, cpu: int | None, rt: int | None, seconds: float, out: s
     """The ``udp_fri`` floor's robot: the driver's realtime loop over raw UDP, graded as the robot.
 
     Cycle k is sent at ``t0 + k·dt`` (wall clock, re-synchronised after an overrun of more than
-    `_RESYNC` periods, as the driver); its reply is awaited until ``reply_window·dt`` after the
+    `RESYNC_PERIODS` periods, as the driver); its reply is awaited until ``reply_window·dt`` after the
     send; replies to earlier states are stale. `LinkSession` grades every cycle with the driver's
     `QualityConfig`. Saves the latencies (NaN: no reply in time) and ``<out>.json``, the grading.
     """
@@ -253,7 +251,7 @@ def _fri_ping(port: int, cpu: int | None, rt: int | None, seconds: float, out: s
         link.cycle(got, stale)
         tick += dt
         now = time.perf_counter()
-        if now > tick + _RESYNC * dt:
+        if now > tick + RESYNC_PERIODS * dt:
             resyncs += 1
             tick = now
         _pace(tick)
