@@ -32,7 +32,7 @@ def test_monitor_writes_rrd_with_states_diagnostics_and_scene(tmp_path):
     eps = endpoints(cell)
     rrd = tmp_path / "cell.rrd"
     record = tmp_path / "series.npz"
-    cycles = 400
+    cycles = 1500  # a lockstep run long beyond the controller's link to the monitor coming up
     with processes() as start:
         mon = start("monitor", ["monitor", str(cell)], tmp_path)
         args = ["driver", str(cell), "--cycles", str(cycles), "--record", str(record)]

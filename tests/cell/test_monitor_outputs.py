@@ -82,7 +82,7 @@ def test_connect_streams_a_cell_run_to_a_running_server(tmp_path):
     eps = endpoints(cell)
     received = tmp_path / "received.rrd"
     record = tmp_path / "driver.npz"
-    cycles = 300
+    cycles = 1500  # a lockstep run long beyond the controller's link to the monitor coming up
     with recording_server(received, tmp_path / "server.log") as url, processes() as start:
         mon = start("monitor", ["monitor", str(cell), "--connect", url], tmp_path)
         args = ["driver", str(cell), "--cycles", str(cycles), "--record", str(record)]
