@@ -605,7 +605,9 @@ class ControllerNode:
                 s = inbox.recv(min(end, now + _HOUSEKEEPING))
                 if s is not None:
                     self._take_cp(s)
-        origin = msg.time - self.ctrl.time_of(msg) if self.ctrl.commanding else msg.time
+        # robot time of controller time 0 (the first commanding cycle; this cycle's time before it),
+        # the same in every later session: the step about to run reads its time from the same origin
+        origin = msg.time - self.ctrl.time_of(msg)
         m = self._cp_newest
         if m is not None and m.unpaired:
             # robots out of step (after a geometry outage): no new points, the rows keep their hold
