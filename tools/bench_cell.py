@@ -46,6 +46,7 @@ the best lockstep one (see configs/cells/README.md).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -446,7 +447,8 @@ def run_floor(kind: str, drv_cpu: int | None, ctl_cpu: int | None, spin: float, 
                     lowlatency=lowlatency)
     try:
         subprocess.run(cli, check=True, timeout=seconds + 60)
-        srv.wait(timeout=10)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            srv.wait(timeout=10)  # a pong behind a backlog may never see "quit": killed below
     finally:
         if srv.poll() is None:
             srv.kill()
