@@ -26,7 +26,7 @@ from typing import IO, Any
 
 from service.config.cell import CellConfig, load_cell, load_robot_setup
 from service.errors import ConfigError
-from service.nodes.process import StopFlag
+from service.nodes.process import StopFlag, kill_with_stacks
 
 log = logging.getLogger(__name__)
 
@@ -99,10 +99,6 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------- phri up
-
-
-_DUMP_WAIT = 0.5
-"""Seconds a child that did not stop gets to write its stacks (SIGUSR1) before SIGKILL."""
 
 
 @dataclass
@@ -245,10 +241,7 @@ class Launcher:
         except subprocess.TimeoutExpired:
             log.error("%s did not stop within %.1f s: killed (its threads' Python stacks are at the "
                       "end of its log)", c.name, self.stop_timeout)
-            with contextlib.suppress(ProcessLookupError):
-                p.send_signal(signal.SIGUSR1)  # a cell process writes its stacks (`StopFlag`)
-                time.sleep(_DUMP_WAIT)
-                os.killpg(p.pid, signal.SIGKILL)
+            kill_with_stacks(p)
             return p.wait(timeout=self.stop_timeout)
 
 

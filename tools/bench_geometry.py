@@ -49,6 +49,7 @@ from geometry.distance import SceneConfig
 from geometry.messages import CriticalPointsEncoder
 from service.config.robot import load_robot_config
 from service.model.robot_model import RobotModel
+from service.nodes.process import kill_with_stacks
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -173,9 +174,7 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
                 try:
                     p.wait(timeout=20)
                 except subprocess.TimeoutExpired:
-                    p.send_signal(signal.SIGUSR1)  # its threads' stacks into its log, then kill it
-                    time.sleep(0.5)
-                    p.kill()
+                    kill_with_stacks(p)  # its threads' stacks into its log, then kill it
                     p.wait()
         if not (folder / "geo_us.npy").exists():
             logs = [folder / f"{name}.log" for name in ("geometry", "r1.driver", "r1.controller")]

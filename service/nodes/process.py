@@ -8,6 +8,7 @@ import faulthandler
 import logging
 import os
 import signal
+import subprocess
 import time
 from collections.abc import Iterator
 from types import FrameType
@@ -129,6 +130,18 @@ def sleep_until(deadline: float, *, spin: float = 1e-4) -> None:
         time.sleep(remaining - spin)
     while time.perf_counter() < deadline:
         pass
+
+
+def kill_with_stacks(p: subprocess.Popen[bytes], *, dump_wait: float = 0.5) -> None:
+    """SIGKILL a child cell process (and its process group) after asking for its stacks.
+
+    SIGUSR1 first (`StopFlag`: every thread's Python stack into the child's log), then
+    ``dump_wait`` [s] for it to write them. A child already gone is left alone.
+    """
+    with contextlib.suppress(ProcessLookupError):
+        p.send_signal(signal.SIGUSR1)
+        time.sleep(dump_wait)
+        os.killpg(p.pid, signal.SIGKILL)
 
 
 def set_rt_priority(priority: int | None) -> bool:
