@@ -186,6 +186,7 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
         us = us[us.size // 10:]
         drv = json.loads((folder / "r1.driver.json").read_text())
         status = json.loads((folder / "geometry.json").read_text())
+        active = (drv.get("session_cycles") or {}).get("COMMANDING_ACTIVE", 0)
         print(f"cell {mode} (rt_priority geometry {geometry_rt}, drivers/controllers {cell_rt}"
               f"{', crossed placement' if crossed else ''}"
               f"{'' if geometry_cpu is None else f', geometry on CPU {geometry_cpu}'}"
@@ -195,8 +196,10 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
               f"{'' if not timing else f', timing {timing}'}"
               f"{', low-latency transport' if lowlatency else ''}): "
               f"geometry cycle {_summary(us)}; "
-              f"geometry cycles {status['cycles']}, robot 1: {drv.get('commanding_cycles')} commanding "
-              f"cycles, {drv.get('missed')} missed replies of {drv.get('cycles')} cycles, "
+              f"geometry cycles {status['cycles']}, robot 1: {drv.get('cycles')} cycles "
+              f"({drv.get('commanding_cycles')} since its first commanding one), "
+              f"{100.0 * active / max(1, drv.get('cycles') or 1):.1f} % of them COMMANDING_ACTIVE, "
+              f"{drv.get('missed')} missed replies, "
               f"{drv.get('robot_counters', {}).get('late')} late, "
               f"{drv.get('robot_counters', {}).get('session_ended')} session drops; "
               f"geometry process exit code {geo.returncode}")

@@ -308,23 +308,11 @@ def run(cell_src: Path, out: Path, duration: float, push_period: float | None, *
     drops = 0
     late_total = cycles_total = 0
     for r in robots:
-        d = _read_json(out / f"{r}.driver.json")
-        rc = d.get("robot_counters", {})
-        cycles = int(d.get("cycles", 0))
-        late_or_missed = int(rc.get("late", 0)) + int(rc.get("missed", 0))
-        drops += int(rc.get("session_ended", 0))
-        late_total += late_or_missed
-        cycles_total += cycles
-        report["drivers"][r] = {
-            "cycles": cycles, "commanding_cycles": d.get("commanding_cycles"),
-            "late": rc.get("late"), "missed": rc.get("missed"),
-            "late_or_missed_fraction": late_or_missed / cycles if cycles else None,
-            "session_drops": rc.get("session_ended"), "connects": d.get("connects"),
-            "recoveries": d.get("recoveries"), "overruns": d.get("overruns"), "resyncs": d.get("resyncs"),
-            "latency_us": d.get("latency_us"), "quality_cycles": d.get("quality_cycles"),
-            "session_state_end": d.get("session_state"), "foreign_commands": d.get("foreign_commands"),
-            "gc": d.get("gc"),
-        }
+        entry = driver_entry(_read_json(out / f"{r}.driver.json"))
+        drops += int(entry["session_drops"] or 0)
+        late_total += int(entry["late"] or 0) + int(entry["missed"] or 0)
+        cycles_total += entry["cycles"]
+        report["drivers"][r] = entry
         c = _read_json(out / f"{r}.controller.json")
         report["controllers"][r] = {k: c.get(k) for k in ("cycles", "late", "commanding", "state", "errors")}
         if steal is not None:
@@ -351,6 +339,30 @@ def run(cell_src: Path, out: Path, duration: float, push_period: float | None, *
     text = format_report(report)
     (out / "soak.txt").write_text(text, encoding="utf-8")
     return report
+
+
+def driver_entry(d: dict[str, Any]) -> dict[str, Any]:
+    """A driver's part of the soak report, from its exit status (``<robot>.driver.json``).
+
+    ``commanding_cycles`` is the driver's count of cycles since its first COMMANDING_ACTIVE one,
+    whatever the session did after; ``commanding_active_fraction`` is the share of all cycles
+    spent COMMANDING_ACTIVE (the driver's ``session_cycles``), which session drops lower.
+    """
+    rc = d.get("robot_counters", {})
+    cycles = int(d.get("cycles", 0))
+    late_or_missed = int(rc.get("late", 0)) + int(rc.get("missed", 0))
+    active = int((d.get("session_cycles") or {}).get("COMMANDING_ACTIVE", 0))
+    return {
+        "cycles": cycles, "commanding_cycles": d.get("commanding_cycles"),
+        "commanding_active_fraction": active / cycles if cycles else None,
+        "late": rc.get("late"), "missed": rc.get("missed"),
+        "late_or_missed_fraction": late_or_missed / cycles if cycles else None,
+        "session_drops": rc.get("session_ended"), "connects": d.get("connects"),
+        "recoveries": d.get("recoveries"), "overruns": d.get("overruns"), "resyncs": d.get("resyncs"),
+        "latency_us": d.get("latency_us"), "quality_cycles": d.get("quality_cycles"),
+        "session_state_end": d.get("session_state"), "foreign_commands": d.get("foreign_commands"),
+        "gc": d.get("gc"),
+    }
 
 
 def _floor(cell: dict[str, Any], seconds: float, work_us: float, out: Path) -> dict[str, Any]:
@@ -396,9 +408,10 @@ def format_report(report: dict[str, Any]) -> str:
                      f"sched_rt_runtime_us {host['rt_runtime_us']}")
     for r, d in report["drivers"].items():
         lat = d.get("latency_us") or {}
-        frac = d["late_or_missed_fraction"]
+        frac, act = d["late_or_missed_fraction"], d.get("commanding_active_fraction")
         lines.append(f"  {r}: {d['cycles']} cycles, late {d['late']}, missed {d['missed']} "
                      f"({'-' if frac is None else f'{100 * frac:.4f} %'}), "
+                     f"COMMANDING_ACTIVE {'-' if act is None else f'{100 * act:.1f} %'} of the cycles, "
                      f"session drops {d['session_drops']}, "
                      f"connects {d['connects']}, overruns {d['overruns']}, reply p50/p99 "
                      f"{lat.get('p50', float('nan')):.0f}/{lat.get('p99', float('nan')):.0f} µs")

@@ -7,7 +7,8 @@
 # With `motion: own` under r2, robot 2's driver runs its controller itself (a second robot as
 # obstacle on its own motion): four processes instead of five, the same trajectories in lockstep
 # (tests/cell/test_own_motion.py), and the arrangement in which the geometry process holds its
-# cycle time in realtime on two vCPUs (docs/performance.md).
+# cycle time in realtime on two vCPUs. Robot 1 then commands only about 5 % of the time there: its
+# replies are too slow for the CPUs it shares (docs/performance.md). Use lockstep on such a host.
 name: two
 timing:
   mode: lockstep

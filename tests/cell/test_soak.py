@@ -65,6 +65,21 @@ def test_rss_growth_ends_with_commanding_not_with_the_wind_down() -> None:
     assert soak.rss_growth([], 60.0, 600.0)["growth_pct"] is None
 
 
+def test_driver_entry_counts_the_time_in_a_session_not_the_cycles_since_the_first() -> None:
+    """A driver that dropped its sessions: every cycle came after the first commanding one, a
+    quarter of them were COMMANDING_ACTIVE."""
+    soak = _soak()
+    d = {"cycles": 1000, "commanding_cycles": 1000,
+         "session_cycles": {"IDLE": 0, "MONITORING_WAIT": 600, "MONITORING_READY": 150,
+                            "COMMANDING_WAIT": 0, "COMMANDING_ACTIVE": 250},
+         "robot_counters": {"late": 30, "missed": 10, "session_ended": 12}}
+    e = soak.driver_entry(d)
+    assert e["commanding_cycles"] == 1000
+    assert e["commanding_active_fraction"] == pytest.approx(0.25)
+    assert e["late_or_missed_fraction"] == pytest.approx(0.04) and e["session_drops"] == 12
+    assert soak.driver_entry({})["commanding_active_fraction"] is None  # a driver that wrote nothing
+
+
 @pytest.mark.long
 def test_soak_60s(tmp_path: Path) -> None:
     """60 s of the default cell under repeated pushes: issue 8's soak bounds."""
@@ -76,6 +91,7 @@ def test_soak_60s(tmp_path: Path) -> None:
     s = report["summary"]
     d = report["drivers"]["iiwa"]
     assert d["commanding_cycles"] >= 60000, d
+    assert d["commanding_active_fraction"] >= 0.999, d  # cycles since the first active one are not all active
     assert report["recording_bytes"] > 0
     a = d["attribution"]  # every bad cycle has a cause
     assert a["cycles"] == d["cycles"] and sum(a["by_cause"].values()) == a["bad"]

@@ -113,7 +113,7 @@ def run_inprocess(steps: int, *, withhold: tuple[int, int] | None = None,
                     rows[i, 9:12] = cp.obstacle_velocity
         c1 = robots["r1"][1]
         m1 = msgs["r1"]
-        src.origin = m1.time - c1.time_of(m1) if c1.commanding else m1.time
+        src.origin = m1.time - c1.time_of(m1)  # as the controller process (`_feed_geometry`)
         if not off:
             src.feed(rows, seq=m1.seq, t_state=m1.time)
         for n, (robot, ctrl, _) in robots.items():
