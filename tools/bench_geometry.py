@@ -35,7 +35,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -47,6 +46,7 @@ import yaml
 
 from geometry.distance import SceneConfig
 from geometry.messages import CriticalPointsEncoder
+from service.bus.ports import free_port
 from service.config.robot import load_robot_config
 from service.model.robot_model import RobotModel
 from service.nodes.process import kill_with_stacks
@@ -57,12 +57,6 @@ ROOT = Path(__file__).resolve().parents[1]
 def _summary(us: np.ndarray) -> str:
     return (f"p50={np.percentile(us, 50):.0f} us  p99={np.percentile(us, 99):.0f} us  "
             f"max={us.max():.0f} us  (n={us.size})")
-
-
-def _port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sk:
-        sk.bind(("127.0.0.1", 0))
-        return int(sk.getsockname()[1])
 
 
 def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | None = None,
@@ -115,8 +109,8 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
             chosen[robot] = str(Path(file).resolve())
         for i, r in enumerate(cell["robots"]):
             r["scenario"] = chosen.get(r["name"], str(src.parent / r["scenario"]))
-            r["driver"] = {"listen": [f"tcp/127.0.0.1:{_port()}"], "rt_priority": cell_rt}
-            r["controller"] = {"listen": [f"tcp/127.0.0.1:{_port()}"], "rt_priority": cell_rt}
+            r["driver"] = {"listen": [f"tcp/127.0.0.1:{free_port()}"], "rt_priority": cell_rt}
+            r["controller"] = {"listen": [f"tcp/127.0.0.1:{free_port()}"], "rt_priority": cell_rt}
             if crossed and len(cpus) > 1:
                 r["driver"]["cpu"] = [cpus[i % 2]]
                 r["controller"]["cpu"] = [cpus[(i + 1) % 2]]
@@ -125,10 +119,10 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
             if own and r["name"] == "r2":
                 r["motion"] = "own"
         cell["geometry"]["scene"] = str(src.parent / cell["geometry"]["scene"])
-        cell["geometry"]["process"] = {"listen": [f"tcp/127.0.0.1:{_port()}"], "rt_priority": geometry_rt}
+        cell["geometry"]["process"] = {"listen": [f"tcp/127.0.0.1:{free_port()}"], "rt_priority": geometry_rt}
         if geometry_cpu is not None:
             cell["geometry"]["process"]["cpu"] = [geometry_cpu]
-        cell["monitor"]["process"] = {"listen": [f"tcp/127.0.0.1:{_port()}"]}
+        cell["monitor"]["process"] = {"listen": [f"tcp/127.0.0.1:{free_port()}"]}
         procs_by_name = {f"{r['name']}.{role}": r[role] for r in cell["robots"]
                          for role in ("driver", "controller")}
         procs_by_name["geometry"] = cell["geometry"]["process"]
