@@ -181,8 +181,8 @@ class GeometryNode:
         presence = Presence(session, cell_process(self.cell.name, "geometry"), self.status,
                             heartbeat_period=timing.heartbeat_period)
         self.gc.freeze()
-        log.info("geometry up: %s mode, %d robots, %d pairs, rate %.0f Hz", self.mode, len(self.robots),
-                 self.scene.pair_count, self.cfg.rate_hz)
+        log.info("geometry up: %s mode, %d robots, %d pairs, rate %.0f Hz, polling %.1f ms for each state",
+                 self.mode, len(self.robots), self.scene.pair_count, self.cfg.rate_hz, self.cfg.spin * 1e3)
         code = 0
         try:
             self._loop(stop, presence)
@@ -258,10 +258,7 @@ class GeometryNode:
             # realtime: sleep until the next cycle, or (nothing new to compute) until a state arrives
             idle = lockstep or not any(rs.fresh for rs in robots) or any(rs.seq < 0 for rs in robots)
             wait = _HOUSEKEEPING if idle else max(0.0, min(_HOUSEKEEPING, next_cycle - now))
-            try:
-                item: tuple[str, bytes] | None = self._queue.get(timeout=wait)
-            except queue.Empty:
-                item = None
+            item = self._next_state(wait)
             now = time.perf_counter()
             while item is not None:
                 self._take(item[0], item[1], now)
@@ -282,6 +279,30 @@ class GeometryNode:
                     continue
                 next_cycle = max(next_cycle + period, now - period)
             self._cycle(lockstep, robots)
+
+    def _next_state(self, wait: float) -> tuple[str, bytes] | None:
+        """The next queued state within ``wait`` [s] (None if none came).
+
+        Polls for the first ``spin`` [s] of the wait (`GeometryConfig.spin`), yielding the CPU
+        between polls so that the bus threads can deliver, then blocks for the rest.
+        """
+        q = self._queue
+        spin = self.cfg.spin
+        if spin > 0.0 and wait > 0.0:
+            start = time.perf_counter()
+            end = start + min(spin, wait)
+            while True:
+                if not q.empty():
+                    return q.get_nowait()
+                now = time.perf_counter()
+                if now >= end:
+                    break
+                os.sched_yield()
+            wait = max(0.0, start + wait - now)
+        try:
+            return q.get(timeout=wait)
+        except queue.Empty:
+            return None
 
     def _lockstep_cycle(self) -> None:
         """Lockstep: one cycle once every robot behind has a new state.

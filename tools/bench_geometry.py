@@ -63,7 +63,7 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
              crossed: bool = False, lowlatency: bool = False, geometry_cpu: int | None = None,
              robots_cpu: int | None = None, own: bool = False,
              pins: list[str] | None = None, timing: list[str] | None = None,
-             scenarios: list[str] | None = None) -> None:
+             scenarios: list[str] | None = None, geometry_spin: float = 0.0) -> None:
     """Run the two-iiwa cell's processes and summarise its geometry process's compute times.
 
     Args:
@@ -84,6 +84,7 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
         timing: ``KEY=SECONDS`` entries of the cell's ``timing`` (``spin``, ``spin_lead``, ...).
         scenarios: ``ROBOT=PATH`` entries: that robot runs that scenario file instead of the
             cell's (a path relative to the working directory).
+        geometry_spin: The geometry process's ``spin`` [s] (`GeometryConfig.spin`).
     """
     src = ROOT / "configs/cells/two_iiwa.yaml"
     with tempfile.TemporaryDirectory(prefix="bench_geometry_") as tmp:
@@ -119,6 +120,7 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
             if own and r["name"] == "r2":
                 r["motion"] = "own"
         cell["geometry"]["scene"] = str(src.parent / cell["geometry"]["scene"])
+        cell["geometry"]["spin"] = geometry_spin
         cell["geometry"]["process"] = {"listen": [f"tcp/127.0.0.1:{free_port()}"], "rt_priority": geometry_rt}
         if geometry_cpu is not None:
             cell["geometry"]["process"]["cpu"] = [geometry_cpu]
@@ -184,6 +186,7 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
         print(f"cell {mode} (rt_priority geometry {geometry_rt}, drivers/controllers {cell_rt}"
               f"{', crossed placement' if crossed else ''}"
               f"{'' if geometry_cpu is None else f', geometry on CPU {geometry_cpu}'}"
+              f"{'' if not geometry_spin else f', geometry polling {geometry_spin * 1e3:g} ms'}"
               f"{'' if robots_cpu is None else f', drivers and controllers on CPU {robots_cpu}'}"
               f"{', robot 2 on its own motion' if own else ''}"
               f"{'' if not pins else f', pinned {pins}'}"
@@ -239,11 +242,14 @@ def main() -> None:
                     help="a timing entry of the cell (spin, spin_lead, ...); repeatable")
     ap.add_argument("--scenario", action="append", default=[], metavar="ROBOT=PATH",
                     help="that robot runs that scenario file instead of the cell's; repeatable")
+    ap.add_argument("--geometry-spin", type=float, default=0.0, metavar="SECONDS",
+                    help="the geometry process polls this long for the next state before blocking")
     args = ap.parse_args()
     if args.cell is not None:
         run_cell(args.cell, args.cell_cycles, args.geometry_rt, args.cell_rt, crossed=args.cell_crossed,
                  lowlatency=args.cell_lowlatency, geometry_cpu=args.geometry_cpu, robots_cpu=args.robots_cpu,
-                 own=args.cell_own, pins=args.pin, timing=args.timing, scenarios=args.scenario)
+                 own=args.cell_own, pins=args.pin, timing=args.timing, scenarios=args.scenario,
+                 geometry_spin=args.geometry_spin)
         return
     if args.cell_log is not None:
         us = np.load(args.cell_log)

@@ -189,12 +189,20 @@ class GeometryConfig(StrictModel):
             wait for it (a barrier that keeps the robots in step).
         process: Its bus endpoints and CPUs.
         velocity_filter_hz: Cut-off of the joint-velocity estimate of each robot [Hz].
+        spin: Poll for the next state this long [s] before blocking (0: block at once). A
+            process that blocks lets its CPU idle, and the next cycle then starts on cold
+            caches: on the 2-vCPU VM the cycle's p99 rose from 151-181 µs (cycles back to back)
+            to 206-314 µs with 0.8 ms sleeps between cycles, and was 165-172 µs with 0.8 ms of
+            polling (docs/performance.md). Only for a geometry process with a CPU of its own:
+            under SCHED_FIFO its polling keeps processes of lower priority on that CPU from
+            running.
     """
 
     scene: Path
     rate_hz: float = Field(default=1000.0, gt=0, le=10000)
     process: ProcessConfig = Field(default_factory=ProcessConfig)
     velocity_filter_hz: float = Field(default=250.0, gt=0)
+    spin: float = Field(default=0.0, ge=0, le=0.005, allow_inf_nan=False)
 
     @field_validator("scene", mode="before")
     @classmethod

@@ -95,10 +95,14 @@ def test_own_motion_in_realtime_reproduces_the_inprocess_run_and_ignores_command
 Series = dict[str, np.ndarray]
 
 
-def _run_two(folder: Path, cycles: int, *, own: bool) -> tuple[Series, Series, dict]:
+def _run_two(folder: Path, cycles: int, *, own: bool, spin: float = 0.0) -> tuple[Series, Series, dict]:
     cell = write_two_cell(folder)
     if own:
         _own(cell, "r2")
+    if spin:
+        data = yaml.safe_load(cell.read_text(encoding="utf-8"))
+        data["geometry"]["spin"] = spin
+        cell.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     rec1, rec2, s2 = folder / "r1.npz", folder / "r2.npz", folder / "r2.json"
     with processes() as start:
         d1 = start("r1.driver", ["driver", str(cell), "--robot", "r1", "--cycles", str(cycles),
@@ -119,9 +123,12 @@ def test_two_robot_lockstep_with_robot2_on_its_own_motion_equals_the_five_proces
     bus1, bus2, _ = _run_two(tmp_path / "bus", cycles, own=False)
     own1, own2, st = _run_two(tmp_path / "own", cycles, own=True)
     assert st["controller"] == "OWN" and st["follow_lost"] == 0
+    spun1, spun2, _ = _run_two(tmp_path / "spin", cycles, own=True, spin=0.002)
     # robot 2 steps with robot 1: the same robot times, the same motion, and so robot 1 sees
-    # the same critical points and moves the same
-    for a, b, tag in ((bus1, own1, "r1"), (bus2, own2, "r2")):
+    # the same critical points and moves the same; a geometry process that polls for the states
+    # instead of blocking changes nothing but its timing
+    pairs = ((bus1, own1, "r1"), (bus2, own2, "r2"), (own1, spun1, "r1 spin"), (own2, spun2, "r2 spin"))
+    for a, b, tag in pairs:
         n = min(len(a["t"]), len(b["t"]), cycles)
         np.testing.assert_array_equal(a["robot_time"][:n], b["robot_time"][:n], err_msg=tag)
         np.testing.assert_array_equal(a["truth/q"][:n], b["truth/q"][:n], err_msg=tag)
