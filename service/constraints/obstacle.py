@@ -54,9 +54,10 @@ tasks resume. `conservative` / `stopping` tell the node (events) and the tests.
 direction from the frame origin to ``x_c,o``.
 
 **Batched rows.** A source with a row table (`CriticalPointSource.row_table`, the bus source) has
-all its rows evaluated at once while the data is fresh: a few array operations over the m rows
-instead of a Python loop per row (the same formulas; touching points and old data take the
-per-row path).
+all its rows evaluated at once: a few array operations over the m rows instead of a Python loop
+per row, with the same formulas, while the data is fresh (`_rows_batched`) and while it is held
+(`_rows_held`). Touching points, and rows that get their first point while the data is old, take
+the per-row path.
 """
 
 from __future__ import annotations
@@ -264,6 +265,8 @@ class ObstacleConstraint(ShapedConstraint):
         self._Fp = np.zeros((len(self._frames), 3))  # the frames' origins
         self._Fp_flat = self._Fp.reshape(-1)
         self._p_views: list[FloatArray] = []
+        self._R_views: list[FloatArray] = []
+        self._FR = np.zeros((len(self._frames), 3, 3))  # the frames' rotations (hold)
         self._snap_seen: ModelSnapshot | None = None
         self._blocks_ok = False
         self._Jrows = np.zeros((m, 6, nv))  # each row's frame Jacobian
@@ -344,6 +347,52 @@ class ObstacleConstraint(ShapedConstraint):
         if self.conservative:  # old data before any fresh cycle: hold at the limit
             self._c[i] = max(self._c[i], float(self.c_max[i]))
 
+    def _frame_arrays(self, snap: ModelSnapshot, row_frames: tuple[str, ...]) -> bool:
+        """Gather every row's frame data of this cycle for the batched paths.
+
+        Fills the frames' origins (`_Fp`) and rotations (`_FR`) and each row's frame Jacobian
+        (`_Jrows`) and motion (`_mot`: twist, then ``J̇ q̇``). Returns False when a row's frame is
+        not in the snapshot's stacked frame arrays (the per-row path is then taken).
+        """
+        if row_frames is not self._row_frames or snap is not self._snap_seen:
+            index = {f: k for k, f in enumerate(self._frames)}
+            self._fi[:] = [index[f] for f in row_frames]
+            self._bi[:] = [snap.frame(f).block for f in row_frames]
+            # the frames' poses are views the snapshot refreshes in place
+            self._p_views = [snap.frame(f).p for f in self._frames]
+            self._R_views = [snap.frame(f).R for f in self._frames]
+            self._blocks_ok = bool((self._bi >= 0).all())
+            self._row_frames, self._snap_seen = row_frames, snap
+        if not self._blocks_ok:  # pragma: no cover - a model's frames always have a block
+            return False
+        np.concatenate(self._p_views, out=self._Fp_flat)
+        np.take(snap.frame_jacobians, self._bi, axis=0, out=self._Jrows)
+        np.take(snap.frame_motion, self._bi, axis=0, out=self._mot)
+        return True
+
+    def _check_finite(self, rows: FloatArray, valid: np.ndarray) -> None:
+        """SafetyStop naming the first row in ``valid`` with a non-finite value."""
+        if not np.isfinite(rows).all() and not np.isfinite(rows[valid, 1:]).all():
+            bad = int(np.flatnonzero(valid & ~np.isfinite(rows[:, 1:]).all(axis=1))[0])
+            raise SafetyStop(f"constraint {self.name!r}: pair {self.pairs[bad]!r}: non-finite critical point")
+
+    def _point_rows(self) -> tuple[FloatArray, FloatArray]:
+        """``J_c``, ``J̇_c q̇`` and the robot part of ``ċ`` of every row from `_B`'s ``u`` and ``r``.
+
+        Sets `_B`'s ``r × u`` and ``ω``; ``J_c`` goes to `_Jc`. Returns ``(drift, u·v_o + (r×u)·ω)``
+        (shape (m,) each): `point_row`'s drift ``u·a_o + α·(r × u) + (ω × r)·(u × ω)``, the last
+        term as ``(ω·u)(r·ω) - |ω|² (r·u)``.
+        """
+        B, w6, mot = self._B, self._W6, self._mot
+        u, r, w = B[:, 0], B[:, 2], B[:, 3]
+        np.einsum("ijk,mj,mk->mi", _EPS, r, u, out=B[:, 1])  # r × u
+        np.copyto(w, mot[:, 3:6])
+        np.einsum("mk,mkn->mn", w6, self._Jrows, out=self._Jc)
+        G = np.matmul(B, self._BT, out=self._G)
+        drift = np.einsum("mk,mk->m", w6, mot[:, 6:])
+        drift += G[:, 3, 0] * G[:, 2, 3] - G[:, 3, 3] * G[:, 2, 0]
+        return drift, np.einsum("mk,mk->m", w6, mot[:, :6])
+
     def _rows_batched(self, snap: ModelSnapshot, rows: FloatArray, row_frames: tuple[str, ...],
                       origin: float) -> bool:
         """Every pair row from the source's table at once (fresh data; `_row`'s formulas).
@@ -352,30 +401,18 @@ class ObstacleConstraint(ShapedConstraint):
         (nothing written) when a row's frame is not in the snapshot's stacked frame arrays;
         `_update` then takes the per-row path.
         """
-        if row_frames is not self._row_frames or snap is not self._snap_seen:
-            index = {f: k for k, f in enumerate(self._frames)}
-            self._fi[:] = [index[f] for f in row_frames]
-            self._bi[:] = [snap.frame(f).block for f in row_frames]
-            # the frames' positions are views the snapshot refreshes in place
-            self._p_views = [snap.frame(f).p for f in self._frames]
-            self._blocks_ok = bool((self._bi >= 0).all())
-            self._row_frames, self._snap_seen = row_frames, snap
-        if not self._blocks_ok:  # pragma: no cover - a model's frames always have a block
+        if not self._frame_arrays(snap, row_frames):  # pragma: no cover - see _frame_arrays
             return False
         valid = rows[:, 0] != 0.0
         n_valid = int(np.count_nonzero(valid))
         if not n_valid:  # nothing in range: every row missing, nothing to evaluate
             self._rows_missing(~valid)
             return True
-        if not np.isfinite(rows).all() and not np.isfinite(rows[valid, 1:]).all():
-            bad = int(np.flatnonzero(valid & ~np.isfinite(rows[:, 1:]).all(axis=1))[0])
-            raise SafetyStop(f"constraint {self.name!r}: pair {self.pairs[bad]!r}: non-finite critical point")
+        self._check_finite(rows, valid)
         m = self.pair_rows
         dist, p_rob, p_obs, v_obs = rows[:, 1], rows[:, 3:6], rows[:, 6:9], rows[:, 9:12]
-        np.concatenate(self._p_views, out=self._Fp_flat)
-        Jrows = np.take(snap.frame_jacobians, self._bi, axis=0, out=self._Jrows)
-        mot = np.take(snap.frame_motion, self._bi, axis=0, out=self._mot)
-        B, w6 = self._B, self._W6
+        mot = self._mot
+        B = self._B
         u, r, w = B[:, 0], B[:, 2], B[:, 3]
         diff = p_obs - p_rob
         gap = np.sqrt(np.einsum("ij,ij->i", diff, diff))
@@ -386,15 +423,9 @@ class ObstacleConstraint(ShapedConstraint):
         np.divide(diff, np.copysign(gap, dist + 0.0)[:, None], out=u, where=ok2)
         np.take(self._Fp, self._fi, axis=0, out=r)
         np.subtract(p_rob, r, out=r)
-        np.einsum("ijk,mj,mk->mi", _EPS, r, u, out=B[:, 1])  # r × u
-        np.copyto(w, mot[:, 3:6])
-        np.einsum("mk,mkn->mn", w6, Jrows, out=self._Jc)
-        G = np.matmul(B, self._BT, out=self._G)
-        # `point_row`'s drift n·a_o + α·(r × n) + (ω × r)·(n × ω), the last term as
-        # (ω·n)(r·ω) - |ω|² (r·n); ċ = n·v_o + (r × n)·ω - n·v_obs
-        drift = np.einsum("mk,mk->m", w6, mot[:, 6:])
-        drift += G[:, 3, 0] * G[:, 2, 3] - G[:, 3, 3] * G[:, 2, 0]
-        dc = np.einsum("mk,mk->m", w6, mot[:, :6]) - np.einsum("ij,ij->i", u, v_obs)
+        # ċ = u·v_o + (r × u)·ω - u·v_obs
+        drift, dc = self._point_rows()
+        dc -= np.einsum("ij,ij->i", u, v_obs)
         age = np.subtract(snap.t + origin, rows[:, 2])
         stale = ok & (age > 0.0)
         negd = np.negative(dist, out=self._negd)
@@ -416,6 +447,46 @@ class ObstacleConstraint(ShapedConstraint):
                 self._row(int(i), row_point(rows[i], row_frames[i], origin), snap, False)
         return True
 
+    def _rows_held(self, snap: ModelSnapshot, rows: FloatArray, row_frames: tuple[str, ...],
+                   origin: float) -> bool:
+        """Every pair row at once while the data is old (`_hold_row`'s formulas).
+
+        Rows with a last point and a direction are held; a row with a point but no direction
+        yet goes through `_row`; rows without a point are missing. Returns False (nothing
+        written) where `_rows_batched` would.
+        """
+        if not self._frame_arrays(snap, row_frames):  # pragma: no cover - see _frame_arrays
+            return False
+        valid = rows[:, 0] != 0.0
+        held = valid & self._has_dir
+        m = self.pair_rows
+        if held.any():
+            self._check_finite(rows, held)
+            dist, p_rob = rows[:, 1], rows[:, 3:6]
+            B = self._B
+            u, r = B[:, 0], B[:, 2]
+            np.copyto(u, self.direction)
+            # the robot point fixed on its link: its offset at the last fresh pose, carried to
+            # the current pose (r from the frame's origin, axes of the base)
+            fi = self._fi
+            np.stack(self._R_views, out=self._FR)
+            local = np.einsum("mj,mjk->mk", p_rob - self._pose_p[fi], self._pose_R[fi])
+            np.einsum("mij,mj->mi", self._FR[fi], local, out=r)
+            moved = np.einsum("ij,ij->i", u, self._Fp[fi] + r - p_rob)  # the point's approach since
+            drift, dc = self._point_rows()
+            c = np.maximum(moved - dist, self.c_max[:m])
+            h2 = held[:, None]
+            np.copyto(self._J[:m], self._Jc, where=h2)
+            np.copyto(self._dJdq[:m], drift, where=held)
+            np.copyto(self._dc[:m], dc, where=held)
+            np.copyto(self._c[:m], c, where=held)
+            self.stale |= held
+        if not valid.all():
+            self._rows_missing(~valid)
+        for i in np.flatnonzero(valid & ~self._has_dir):  # a point but no direction yet
+            self._row(int(i), row_point(rows[i], row_frames[i], origin), snap, True)
+        return True
+
     def _update(self, snap: ModelSnapshot) -> None:
         m = self.pair_rows
         table = self.source.row_table() if self.batched else None
@@ -433,7 +504,12 @@ class ObstacleConstraint(ShapedConstraint):
         self.stopping = self.stop_rows > 0 and age_data > self.max_age + self.brake_after
         self.missing[:] = False
         self.stale[:] = False
-        batched = table is not None and not self.conservative and self._rows_batched(snap, *table)
+        if table is None:
+            batched = False
+        elif not self.conservative:
+            batched = self._rows_batched(snap, *table)
+        else:
+            batched = hold and self._rows_held(snap, *table)
         if not batched:
             if table is not None:
                 points = self.source.critical_points(snap)

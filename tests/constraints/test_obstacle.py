@@ -238,6 +238,66 @@ def _bus_rows(model: RobotModel, rng: np.random.Generator, frames: list[str], t_
     return rows
 
 
+def test_batched_hold_and_stop_equal_the_per_row_path(model: RobotModel) -> None:
+    """Old data: the held rows evaluated at once equal `_hold_row` row by row, including a row
+    that gets its first point while the data is old, and the stop that follows."""
+    from service.constraints.bus_source import BusCriticalPointSource
+
+    rng = np.random.default_rng(11)
+    frames = ["iiwa_link_3", "iiwa_link_4", "iiwa_link_5", "iiwa_link_6", "iiwa_link_7", "tcp"] * 4
+    for f in frames:
+        model.track_frame(f)
+    pairs = [f"p{i}" for i in range(len(frames))]
+    limits = make_limits(len(frames), c_max=-0.04, v_max=0.4, a_min=-2.0, activation=0.5)
+    cons = []
+    for batched in (True, False):
+        src = BusCriticalPointSource(pairs, frames)
+        con = ObstacleConstraint(7, src, limits, max_age=0.005, brake_after=0.1)
+        con.batched = batched
+        cons.append((con, src))
+
+    def refuse(*_: Any) -> None:
+        raise AssertionError("the batched constraint took the per-row hold")
+
+    cons[0][0]._hold_row = refuse  # type: ignore[method-assign]
+    rows = np.zeros((len(frames), 12))
+    t = 0.5
+    # (time, feed a new table with its state time, expect hold, expect stop)
+    plan: list[tuple[float, float | None, bool, bool]] = [(0.5 + k * DT, 0.5 + k * DT, False, False)
+                                                          for k in range(3)]
+    t_last = plan[-1][0]
+    plan += [(t_last + 0.006 + j * DT, None, True, False) for j in range(4)]
+    plan += [(t_last + 0.012, t_last, True, False)]  # row 5 appears, in an old table
+    plan += [(t_last + 0.2, None, True, True)]
+    for k, (t, t_feed, hold, stop) in enumerate(plan):
+        q, dq = random_state(model, rng)
+        if t_feed is not None:
+            model.update(q, dq, t)
+            rows = _bus_rows(model, rng, frames, t_feed)
+            rows[5, 0] = 0.0 if t_feed == t else 1.0  # missing while fresh, then there
+        got = []
+        for con, src in cons:
+            if t_feed is not None:
+                src.feed(rows, seq=k, t_state=t_feed)
+            r = rows_at(con, model, q, dq, t)
+            assert con.conservative == hold and con.stopping == stop, (k, con.batched)
+            got.append((r, con.direction.copy(), con.stale.copy(), con.missing.copy()))
+        (a, ua, sa, ma), (b, ub, sb, mb) = got
+        for name, x, y in zip(a._fields, a, b, strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12, err_msg=f"{name}, cycle {k}")
+        np.testing.assert_allclose(ua, ub, rtol=1e-12, atol=1e-15)
+        assert (sa == sb).all() and (ma == mb).all(), k
+        if hold and not stop:
+            assert sa[~ma].all() and not ma[5] if t_feed is not None else ma[5] and ma[1], k
+            # held: on or past the limit, approach speed J q̇ without the obstacle's velocity
+            # (row 5, new in the old table, has no direction to hold: the fresh formula, clamped)
+            m = len(frames)
+            held = ~ma[:m]
+            held[5] = False
+            assert (a.c[:m][~ma] >= -0.04 - 1e-12).all(), k
+            np.testing.assert_allclose(a.dc[:m][held], (a.J[:m] @ dq)[held], atol=1e-12)
+
+
 def test_batched_bus_rows_equal_the_per_row_path_and_finite_differences(model: RobotModel) -> None:
     from service.constraints.bus_source import BusCriticalPointSource
 
