@@ -238,28 +238,36 @@ def _bus_rows(model: RobotModel, rng: np.random.Generator, frames: list[str], t_
     return rows
 
 
-def test_batched_hold_and_stop_equal_the_per_row_path(model: RobotModel) -> None:
-    """Old data: the held rows evaluated at once equal `_hold_row` row by row, including a row
-    that gets its first point while the data is old, and the stop that follows."""
+def _batched_and_per_row(model: RobotModel) -> tuple[list[str], list[tuple[ObstacleConstraint, Any]]]:
+    """24 bus rows on robot 1's link frames; two constraints on them, batched and per row."""
     from service.constraints.bus_source import BusCriticalPointSource
 
-    rng = np.random.default_rng(11)
     frames = ["iiwa_link_3", "iiwa_link_4", "iiwa_link_5", "iiwa_link_6", "iiwa_link_7", "tcp"] * 4
     for f in frames:
         model.track_frame(f)
     pairs = [f"p{i}" for i in range(len(frames))]
     limits = make_limits(len(frames), c_max=-0.04, v_max=0.4, a_min=-2.0, activation=0.5)
-    cons = []
+    cons: list[tuple[ObstacleConstraint, Any]] = []
     for batched in (True, False):
         src = BusCriticalPointSource(pairs, frames)
         con = ObstacleConstraint(7, src, limits, max_age=0.005, brake_after=0.1)
         con.batched = batched
         cons.append((con, src))
+    return frames, cons
+
+
+def test_batched_hold_and_stop_equal_the_per_row_path(
+    model: RobotModel, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Old data: the held rows evaluated at once equal `_hold_row` row by row, including a row
+    that gets its first point while the data is old, and the stop that follows."""
+    rng = np.random.default_rng(11)
+    frames, cons = _batched_and_per_row(model)
 
     def refuse(*_: Any) -> None:
         raise AssertionError("the batched constraint took the per-row hold")
 
-    cons[0][0]._hold_row = refuse  # type: ignore[method-assign]
+    monkeypatch.setattr(cons[0][0], "_hold_row", refuse)
     rows = np.zeros((len(frames), 12))
     t = 0.5
     # (time, feed a new table with its state time, expect hold, expect stop)
@@ -299,20 +307,8 @@ def test_batched_hold_and_stop_equal_the_per_row_path(model: RobotModel) -> None
 
 
 def test_batched_bus_rows_equal_the_per_row_path_and_finite_differences(model: RobotModel) -> None:
-    from service.constraints.bus_source import BusCriticalPointSource
-
     rng = np.random.default_rng(7)
-    frames = ["iiwa_link_3", "iiwa_link_4", "iiwa_link_5", "iiwa_link_6", "iiwa_link_7", "tcp"] * 4
-    for f in frames:
-        model.track_frame(f)
-    pairs = [f"p{i}" for i in range(len(frames))]
-    limits = make_limits(len(frames), c_max=-0.04, v_max=0.4, a_min=-2.0, activation=0.5)
-    cons = []
-    for batched in (True, False):
-        src = BusCriticalPointSource(pairs, frames)
-        con = ObstacleConstraint(7, src, limits, max_age=0.005, brake_after=0.1)
-        con.batched = batched
-        cons.append((con, src))
+    frames, cons = _batched_and_per_row(model)
     for k in range(20):
         q, dq = random_state(model, rng)
         t = 0.5 + k * DT
