@@ -1,11 +1,12 @@
 """The geometry process: FCL critical points of every robot of a cell, on the bus.
 
-``phri geometry <cell.yaml>`` subscribes to ``<cell>/<robot>/fri/state`` of every robot of the
-cell's collision scene (`GeometryConfig.scene`), estimates each robot's joint velocity from its
-measured positions (filtered differences, as the controller; FRI gives no velocity), places the
-link capsules from one forward-kinematics call per robot (`CollisionScene.set_joint_state`),
-runs the `CollisionScene` and publishes, per robot,
-the critical points of its pairs on ``<cell>/<robot>/geometry/critical_points``
+``phri geometry <cell.yaml>`` subscribes to ``<cell>/*/fri/state`` (one channel, read by its main
+thread: no Python runs on Zenoh's threads), takes the states of every robot of the cell's
+collision scene (`GeometryConfig.scene`; others are counted and ignored), estimates each
+robot's joint velocity from its measured positions (filtered differences, as the controller;
+FRI gives no velocity), places the link capsules from one forward-kinematics call per robot
+(`CollisionScene.set_joint_state`), runs the `CollisionScene` and publishes, per robot, the
+critical points of its pairs on ``<cell>/<robot>/geometry/critical_points``
 (`geometry.messages`), with the sequence counter and robot time of that robot's state.
 
 Timing:
@@ -35,7 +36,6 @@ from __future__ import annotations
 import logging
 import math
 import os
-import queue
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,7 +46,8 @@ import numpy as np
 from drivers.fri.wire import DecodeError, DecodeStats, decode_monitoring
 from geometry.distance import CollisionScene, SceneConfig
 from geometry.messages import UNPAIRED, CriticalPointsEncoder
-from service.bus.keys import cell_process
+from service.bus.inbox import Inbox
+from service.bus.keys import all_states, cell_process
 from service.bus.presence import Presence
 from service.bus.session import close_session, open_session, undeclare
 from service.config.base import load_yaml_model
@@ -138,8 +139,9 @@ class GeometryNode:
         self.last_seq = -1
         self._compute_max = 0.0
         self.errors: list[str] = []
+        self.other_states = 0
+        """States received of robots that are not in the scene (ignored)."""
         self.gc = GcGuard()
-        self._queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
 
     # ------------------------------------------------------------------ status
 
@@ -159,6 +161,7 @@ class GeometryNode:
             "robots": {n: {"seq": rs.seq, "t": rs.t, "rows": rs.encoder.m, "published": rs.published}
                        for n, rs in self.robots.items()},
             "decode": {"accepted": self.stats.accepted, "rejected": dict(self.stats.rejected)},
+            "other_states": self.other_states,
             "gc": self.gc.summary(),
             "errors": self.errors[-10:],
         }
@@ -173,10 +176,10 @@ class GeometryNode:
         self._warm_up()
         timing = self.cell.timing
         session = open_session(self.cell.geometry_bus())
-        subs = []
-        for name, rs in self.robots.items():
-            key = rs.setup.keys.state
-            subs.append(session.declare_subscriber(key, self._on_state(name)))
+        # one channel for every robot's states, read by this thread: no Python runs on Zenoh's
+        # threads (no GIL hand-off there, and no lock of Zenoh's held while waiting for the GIL)
+        inbox = Inbox(session, all_states(self.cell.name), capacity=64 * len(self.robots), keep_newest=True)
+        for rs in self.robots.values():
             rs.publisher = session.declare_publisher(rs.setup.keys.critical_points, express=True)
         presence = Presence(session, cell_process(self.cell.name, "geometry"), self.status,
                             heartbeat_period=timing.heartbeat_period)
@@ -185,7 +188,7 @@ class GeometryNode:
                  self.mode, len(self.robots), self.scene.pair_count, self.cfg.rate_hz, self.cfg.spin * 1e3)
         code = 0
         try:
-            self._loop(stop, presence)
+            self._loop(stop, presence, inbox)
         except Exception as exc:
             self.errors.append(f"{type(exc).__name__}: {exc}")
             log.exception("geometry loop failed")
@@ -194,19 +197,12 @@ class GeometryNode:
             write_exit_files(self.summary_path, self.status, self.compute_path, self.compute)
             presence.tick()
             presence.close()
-            undeclare(*subs, *(rs.publisher for rs in self.robots.values()))
+            inbox.close()
+            undeclare(*(rs.publisher for rs in self.robots.values()))
             close_session(session)
             self.gc.close()
             log.info("geometry stopped (%s) after %d cycles", stop.name or "done", self.cycles)
         return code
-
-    def _on_state(self, name: str) -> Any:
-        put = self._queue.put
-
-        def callback(sample: Any) -> None:  # Zenoh's thread: only hand the bytes over
-            put((name, sample.payload.to_bytes()))
-
-        return callback
 
     def _warm_up(self, cycles: int = 20) -> None:
         """A few cycles at the scenarios' initial postures (first calls are slow)."""
@@ -247,7 +243,7 @@ class GeometryNode:
         rs.arrival = now
         rs.fresh = True
 
-    def _loop(self, stop: StopFlag, presence: Presence) -> None:
+    def _loop(self, stop: StopFlag, presence: Presence, inbox: Inbox) -> None:
         lockstep = self.mode == "lockstep"
         period = 1.0 / self.cfg.rate_hz
         next_cycle = 0.0
@@ -258,14 +254,10 @@ class GeometryNode:
             # realtime: sleep until the next cycle, or (nothing new to compute) until a state arrives
             idle = lockstep or not any(rs.fresh for rs in robots) or any(rs.seq < 0 for rs in robots)
             wait = _HOUSEKEEPING if idle else max(0.0, min(_HOUSEKEEPING, next_cycle - now))
-            item = self._next_state(wait)
+            batch = inbox.recv_batch(now + wait, spin=self.cfg.spin)
             now = time.perf_counter()
-            while item is not None:
-                self._take(item[0], item[1], now)
-                try:
-                    item = self._queue.get_nowait()
-                except queue.Empty:
-                    item = None
+            for sample in batch:
+                self._receive(sample, now)
             if now >= next_house:
                 next_house = now + _HOUSEKEEPING
                 presence.tick(now)
@@ -280,29 +272,15 @@ class GeometryNode:
                 next_cycle = max(next_cycle + period, now - period)
             self._cycle(lockstep, robots)
 
-    def _next_state(self, wait: float) -> tuple[str, bytes] | None:
-        """The next queued state within ``wait`` [s] (None if none came).
-
-        Polls for the first ``spin`` [s] of the wait (`GeometryConfig.spin`), yielding the CPU
-        between polls so that the bus threads can deliver, then blocks for the rest.
-        """
-        q = self._queue
-        spin = self.cfg.spin
-        if spin > 0.0 and wait > 0.0:
-            start = time.perf_counter()
-            end = start + min(spin, wait)
-            while True:
-                if not q.empty():
-                    return q.get_nowait()
-                now = time.perf_counter()
-                if now >= end:
-                    break
-                os.sched_yield()
-            wait = max(0.0, start + wait - now)
-        try:
-            return q.get(timeout=wait)
-        except queue.Empty:
-            return None
+    def _receive(self, sample: Any, now: float) -> None:
+        """Take one received state (``now``: its arrival [s, perf_counter])."""
+        name = self._by_key.get(str(sample.key_expr))
+        if name is None:  # a robot of the cell that is not in the scene
+            self.other_states += 1
+            if self.other_states == 1:
+                log.info("ignoring states of robots outside the scene (first: %s)", sample.key_expr)
+            return
+        self._take(name, sample.payload.to_bytes(), now)
 
     def _lockstep_cycle(self) -> None:
         """Lockstep: one cycle once every robot behind has a new state.

@@ -111,6 +111,11 @@ def cell_process(cell: str, role: str) -> ProcessKeys:
     return ProcessKeys(f"{check_name('cell name', cell)}/{check_name('role', role)}")
 
 
+def all_states(cell: str) -> str:
+    """Key expression of every robot's monitoring messages in ``cell``."""
+    return f"{check_name('cell name', cell)}/*/fri/state"
+
+
 def all_status(cell: str) -> str:
     """Selector of every status queryable of ``cell``."""
     return f"{check_name('cell name', cell)}/**/status"

@@ -15,6 +15,7 @@ from typing import Any
 import yaml
 
 from service.bus.ports import free_port
+from service.nodes.process import kill_with_stacks
 
 HERE = Path(__file__).resolve().parent
 DATA = HERE / "data"
@@ -73,19 +74,20 @@ class Proc:
         return self.p.wait(timeout=timeout)
 
     def log(self) -> str:
-        self._log.flush()
+        if not self._log.closed:
+            self._log.flush()
         return self.log_path.read_text(encoding="utf-8", errors="replace")
 
     def stop(self, timeout: float = 10.0) -> int | None:
-        """SIGTERM (after SIGCONT), then SIGKILL of its group if it does not end."""
+        """SIGTERM (after SIGCONT); if it does not end, its threads' stacks into its log
+        (SIGUSR1), then SIGKILL of its group."""
         if self.p.poll() is None:
             self.signal(signal.SIGCONT)
             self.signal(signal.SIGTERM)
             try:
                 self.p.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(self.p.pid, signal.SIGKILL)
+                kill_with_stacks(self.p)
                 self.p.wait(timeout=timeout)
         self._log.close()
         return self.p.returncode

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+import zenoh
 from cell_helpers import POSTURE, client, processes, wait_for, write_cell
 from two_robots import write_two_cell
 
@@ -71,15 +72,20 @@ def test_own_motion_in_realtime_reproduces_the_inprocess_run_and_ignores_command
         drv = start("driver", ["driver", str(cell), "--cycles", str(steps), "--record", str(series),
                                "--summary", str(summary)], tmp_path)
         pub = s.declare_publisher("cell/iiwa/fri/command")
+        states = s.declare_subscriber("cell/iiwa/fri/state", zenoh.handlers.RingChannel(4))
         assert wait_for(lambda: pub.matching_status.matching, timeout=60), drv.log()
+        # send once the driver's loop runs (it reads its command key every cycle): commands sent
+        # while it still loads would wait in its channel, and the overflow be dropped on the way
+        assert wait_for(lambda: states.try_recv() is not None, timeout=60), drv.log()
         # a controller that thinks it commands the robot: valid commands, 200 of them
         z = np.zeros(7)
         for k in range(FOREIGN):
             pub.put(encode_command(CommandMessage(seq=k, joint_position=z, torque=np.full(7, 5.0)), 1),
                     attachment=b"rogue")
-            time.sleep(0.001)
+            time.sleep(0.0005)
         assert drv.wait(timeout=120) == 0, drv.log()
         pub.undeclare()
+        states.undeclare()
     st = json.loads(summary.read_text())
     assert st["controller"] == "OWN" and st["foreign_commands"] == FOREIGN
     assert st["mode"] == "realtime" and st["commanding_cycles"] == steps
