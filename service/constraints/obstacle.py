@@ -350,9 +350,10 @@ class ObstacleConstraint(ShapedConstraint):
     def _frame_arrays(self, snap: ModelSnapshot, row_frames: tuple[str, ...]) -> bool:
         """Gather every row's frame data of this cycle for the batched paths.
 
-        Fills the frames' origins (`_Fp`) and rotations (`_FR`) and each row's frame Jacobian
-        (`_Jrows`) and motion (`_mot`: twist, then ``J̇ q̇``). Returns False when a row's frame is
-        not in the snapshot's stacked frame arrays (the per-row path is then taken).
+        Fills the frames' origins (`_Fp`) and each row's frame Jacobian (`_Jrows`) and motion
+        (`_mot`: twist, then ``J̇ q̇``), and keeps views of the frames' rotations (`_R_views`,
+        for the hold). Returns False when a row's frame is not in the snapshot's stacked frame
+        arrays (the per-row path is then taken).
         """
         if row_frames is not self._row_frames or snap is not self._snap_seen:
             index = {f: k for k, f in enumerate(self._frames)}
