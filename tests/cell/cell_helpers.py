@@ -12,8 +12,11 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
+from drivers.fri import protocol as fri
+from drivers.fri.wire import encode_monitoring
 from service.bus.ports import free_port
 from service.nodes.process import kill_with_stacks
 
@@ -138,3 +141,16 @@ def client(*eps: str) -> Iterator[Any]:
         yield s
     finally:
         close_session(s)
+
+
+def state_bytes(seq: int, q: Any, robot_id: int = 1) -> bytes:
+    """An encoded monitoring message of a commanding robot at ``q`` [rad], robot time ``seq`` ms."""
+    z = np.zeros(q.size)
+    return encode_monitoring(fri.MonitoringMessage(
+        seq=seq, time_sec=seq // 1000, time_nsec=(seq % 1000) * 1_000_000, sample_time=1e-3,
+        session_state=fri.SessionState.COMMANDING_ACTIVE, quality=fri.ConnectionQuality.EXCELLENT,
+        safety_state=fri.SafetyState.NORMAL, drive_state=fri.DriveState.ACTIVE,
+        operation_mode=fri.OperationMode.AUT, control_mode=fri.ControlMode.JOINT_IMPEDANCE,
+        command_mode=fri.ClientCommandMode.TORQUE,
+        tracking_performance=1.0, measured_position=q, measured_torque=z, commanded_position=q,
+        commanded_torque=z, external_torque=z, ipo_position=q), robot_id=robot_id)

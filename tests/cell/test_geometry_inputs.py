@@ -8,19 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from cell_helpers import state_bytes
 from two_robots import write_two_cell
 
-from drivers.fri.protocol import (
-    ClientCommandMode,
-    ConnectionQuality,
-    ControlMode,
-    DriveState,
-    MonitoringMessage,
-    OperationMode,
-    SafetyState,
-    SessionState,
-)
-from drivers.fri.wire import encode_monitoring
 from geometry.node import GeometryNode
 from service.bus.keys import all_states
 from service.config.cell import load_cell
@@ -41,17 +31,6 @@ class _Sample:
     payload: _Payload
 
 
-def _state(seq: int, q: np.ndarray, robot_id: int) -> bytes:
-    z = np.zeros(q.size)
-    return encode_monitoring(MonitoringMessage(
-        seq=seq, time_sec=0, time_nsec=seq * 1_000_000, sample_time=1e-3,
-        session_state=SessionState.COMMANDING_ACTIVE, quality=ConnectionQuality.EXCELLENT,
-        safety_state=SafetyState.NORMAL, drive_state=DriveState.ACTIVE, operation_mode=OperationMode.AUT,
-        control_mode=ControlMode.JOINT_IMPEDANCE, command_mode=ClientCommandMode.TORQUE,
-        tracking_performance=1.0, measured_position=q, measured_torque=z, commanded_position=q,
-        commanded_torque=z, external_torque=z, ipo_position=q), robot_id=robot_id)
-
-
 def _node(tmp_path: Path, spin: float = 0.0) -> GeometryNode:
     path = write_two_cell(tmp_path)
     cell = yaml.safe_load(path.read_text(encoding="utf-8"))
@@ -68,7 +47,7 @@ def test_states_of_scene_robots_are_taken_and_others_counted_and_ignored(tmp_pat
         assert rs.setup.keys.state == f"two/{name}/fri/state"
     r1 = node.robots["r1"]
     q = np.full(7, 0.1)
-    node._receive(_Sample("two/r1/fri/state", _Payload(_state(5, q, r1.setup.id))), 1.0)
+    node._receive(_Sample("two/r1/fri/state", _Payload(state_bytes(5, q, r1.setup.id))), 1.0)
     assert r1.seq == 5 and r1.fresh and r1.arrival == 1.0 and np.array_equal(r1.q, q)
     assert node.robots["r2"].seq == -1 and node.stats.accepted == 1
     node._receive(_Sample("two/r1/fri/state", _Payload(b"not a state")), 0.0)

@@ -7,19 +7,9 @@ import pyarrow as pa
 import pytest
 import rerun.chunk as rc
 import yaml
+from cell_helpers import state_bytes
 from pydantic import TypeAdapter
 
-from drivers.fri.protocol import (
-    ClientCommandMode,
-    ConnectionQuality,
-    ControlMode,
-    DriveState,
-    MonitoringMessage,
-    OperationMode,
-    SafetyState,
-    SessionState,
-)
-from drivers.fri.wire import encode_monitoring
 from service.config.cell import load_cell
 from service.config.robot import load_robot_config
 from service.constraints.factory import ConstraintConfig
@@ -146,17 +136,6 @@ def _cell(folder, scenario, extra=None):
     return load_cell(path)
 
 
-def _state(seq, q, robot_id=1):
-    z = np.zeros(q.size)
-    return encode_monitoring(MonitoringMessage(
-        seq=seq, time_sec=seq // 1000, time_nsec=(seq % 1000) * 1_000_000, sample_time=1e-3,
-        session_state=SessionState.COMMANDING_ACTIVE, quality=ConnectionQuality.EXCELLENT,
-        safety_state=SafetyState.NORMAL, drive_state=DriveState.ACTIVE, operation_mode=OperationMode.AUT,
-        control_mode=ControlMode.JOINT_IMPEDANCE, command_mode=ClientCommandMode.TORQUE,
-        tracking_performance=1.0, measured_position=q, measured_torque=z, commanded_position=q,
-        commanded_torque=z, external_torque=z, ipo_position=q), robot_id=robot_id)
-
-
 def _run(node, feed):
     """Open the monitor's output, feed ``(topic, key, payload)`` messages, flush and close."""
     node._open_output()
@@ -180,7 +159,7 @@ def test_cell_view_has_walls_cones_obstacles_paths_and_per_constraint_series(tmp
     feed, sent = [], []
     for seq in range(0, 200):
         q = Q0 + 0.2 * np.sin(0.01 * seq) * np.ones(7)
-        feed.append(("state", "cell/iiwa/fri/state", _state(seq, q)))
+        feed.append(("state", "cell/iiwa/fri/state", state_bytes(seq, q)))
         if seq % 10 == 0:
             enc.q[:] = q
             enc.tau[:] = rng.normal(scale=5.0, size=7)
@@ -277,8 +256,8 @@ def test_two_robot_cell_draws_both_arms_at_their_bases_and_the_published_critica
                  "r2": models["r2"].update(qb, np.zeros(7), seq * 1e-3)}
         scene.update(snaps)
         cps = scene.critical_points("r1")
-        feed.append(("state", "two/r1/fri/state", _state(seq, qa)))
-        feed.append(("state", "two/r2/fri/state", _state(seq, qb, robot_id=2)))
+        feed.append(("state", "two/r1/fri/state", state_bytes(seq, qa)))
+        feed.append(("state", "two/r2/fri/state", state_bytes(seq, qb, robot_id=2)))
         feed.append(("critical_points", "two/r1/geometry/critical_points", enc.encode(
             cps, seq=seq, stamp_ns=0, cycle=k, t_state=seq * 1e-3, time_shift=0.0, compute_us=10.0, near=1,
             rejected=0)))
@@ -328,7 +307,7 @@ def test_cone_wireframe_angle_and_length():
 
 def test_malformed_messages_are_counted_and_skipped(tmp_path):
     node = MonitorNode(_cell(tmp_path, _scenario(tmp_path)), output="rrd", rrd=tmp_path / "m.rrd")
-    good = _state(0, Q0)
+    good = state_bytes(0, Q0)
     _run(node, [("state", "cell/iiwa/fri/state", good[:-3]),
                 ("diag", "cell/iiwa/control/diag", good),
                 ("critical_points", "cell/iiwa/geometry/critical_points", b"PHRI"),
