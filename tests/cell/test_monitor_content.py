@@ -9,7 +9,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yaml
-from test_monitor_scene import CONFIGS, Q0, _cell, _run, _state, read_components
+from cell_helpers import state_bytes
+from test_monitor_scene import CONFIGS, Q0, _cell, _run, read_components
 
 from service.config.robot import load_robot_config
 from service.model.robot_model import RobotModel
@@ -83,7 +84,7 @@ def test_planes_bodies_references_timc_and_torque_limits(tmp_path):
     feed, sent = [], []
     for seq in range(0, 300):
         q = _q(seq)
-        feed.append(("state", "cell/iiwa/fri/state", _state(seq, q)))
+        feed.append(("state", "cell/iiwa/fri/state", state_bytes(seq, q)))
         if seq % 10:
             continue
         k = seq // 10

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cell_helpers import client, endpoints, free_port, processes, wait_for, write_cell
+from cell_helpers import client, endpoints, free_port, processes, state_bytes, wait_for, write_cell
 from test_cell_monitor import read_rrd
-from test_monitor_scene import Q0, _cell, _scenario, _state
+from test_monitor_scene import Q0, _cell, _scenario
 
 from service.bus.presence import query_status
 from service.monitor.monitor import MonitorNode
@@ -132,7 +132,7 @@ def test_spawn_starts_a_viewer_on_loopback_and_streams_to_it(tmp_path, monkeypat
         node._open_output()
         assert node._viewer is not None
         for seq in range(0, 100):
-            node.handle("state", "cell/iiwa/fri/state", _state(seq, Q0 + 1e-3 * seq))
+            node.handle("state", "cell/iiwa/fri/state", state_bytes(seq, Q0 + 1e-3 * seq))
         node.send_batches()
         node.stream.flush()
         node.stream.disconnect()
