@@ -195,7 +195,7 @@ def run_cell(mode: str, cycles: int, geometry_rt: int | None, cell_rt: int | Non
               f"geometry cycle {_summary(us)}; "
               f"geometry cycles {status['cycles']}, robot 1: {drv.get('cycles')} cycles "
               f"({drv.get('commanding_cycles')} since its first commanding one), "
-              f"{100.0 * active / max(1, drv.get('cycles') or 1):.1f} % of them COMMANDING_ACTIVE, "
+              f"{100.0 * active / max(1, drv.get('cycles') or 0):.1f} % of them COMMANDING_ACTIVE, "
               f"{drv.get('missed')} missed replies, "
               f"{drv.get('robot_counters', {}).get('late')} late, "
               f"{drv.get('robot_counters', {}).get('session_ended')} session drops; "
